@@ -1,0 +1,96 @@
+"""Adaptation laws (3.11c) and (3.11d), outside any solver and shared by all backends.
+
+Interaction parameters Ŵ = [K̂p, K̂d] (3.11c, sign and η as decided in NOTES.md). The law is
+the gradient of the force prediction error:
+
+    dŴ/dt = −Γ₁ η (Ŵᵀη − F),
+
+with the measured regressor η = [s, ṡ] (``eta="measured"``, default) so that F = Wᵀη holds
+in contact and V₁ = ½ W̃ᵀΓ₁⁻¹W̃ obeys dV₁/dt = −(W̃ᵀη)² ≤ 0. With the chapter's printed
+η = [s, ṡ_r] (``eta="printed"``, ṡ_r the commanded normal rate) Ŵᵀη = F_d by construction and
+the same formula is the printed dŴ/dt = −Γ₁ η (F_d − F). Out of contact there is no force
+information: the law is gated to steps with F > 0 and s > 0 (NOTES.md).
+
+Link lengths â (3.11d), the gradient of the velocity prediction error (position rows):
+
+    dâ/dt = −Γ₂ Yᵀ (J(θ, â) ω − ẋ) = −Γ₂ Yᵀ (Y â − ẋ),     V₂ = ½ ãᵀΓ₂⁻¹ã,  dV₂/dt = −|Y ã|² ≤ 0,
+
+using J(θ, â) ω = Y(θ, ω) â (3.3) and the measured task velocity ẋ.
+
+Integration over one step of length dt, signals frozen (exact flow of a linear ODE, so it is
+unconditionally stable however large Γ·|η|²·dt is; explicit Euler diverges at impact):
+
+- Ŵ: the prediction error e = ηᵀŴ − F decays as e₀ e^{−c t}, c = ηᵀΓ₁η, hence
+  Ŵ⁺ = Ŵ − Γ₁ η e₀ · (1 − e^{−c dt})/c   (→ Γ₁ η e₀ dt as c → 0).
+- â: with K = Y Γ₂ Yᵀ = Q Λ Qᵀ (3×3), â⁺ = â − Γ₂ Yᵀ Q φ(Λ) Qᵀ e₀, e₀ = Y â − ẋ,
+  φ(λ) = (1 − e^{−λ dt})/λ (→ dt as λ → 0).
+
+Both flows move the estimate towards the least-squares fit and never overshoot it. After each
+step the estimates are projected onto their documented positive ranges (``stiffness_range``,
+``damping_range``, ``length_range``): K̂d never reaches 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _phi(c: float, dt: float) -> float:
+    """(1 − e^{−c dt})/c, with its limit dt at c → 0."""
+    x = c * dt
+    if x < 1e-8:
+        return dt * (1.0 - 0.5 * x)
+    return -math.expm1(-x) / c
+
+
+class ForceAdaptation:
+    """Ŵ = [K̂p, K̂d] under (3.11c), integrated exactly per step, projected on its ranges."""
+
+    def __init__(self, kp0: float, kd0: float, gamma: np.ndarray, kp_range: np.ndarray,
+                 kd_range: np.ndarray) -> None:
+        self.W = np.array([kp0, kd0], float)
+        self.gamma = np.asarray(gamma, float)
+        self.lo = np.array([kp_range[0], kd_range[0]], float)
+        self.hi = np.array([kp_range[1], kd_range[1]], float)
+        np.clip(self.W, self.lo, self.hi, out=self.W)
+
+    def update(self, eta0: float, eta1: float, force: float, dt: float) -> None:
+        """One step of dŴ/dt = −Γ₁ η (Ŵᵀη − F) with η = [eta0, eta1] frozen over dt."""
+        g0, g1 = self.gamma
+        W = self.W
+        e0 = W[0] * eta0 + W[1] * eta1 - force
+        c = g0 * eta0 * eta0 + g1 * eta1 * eta1
+        k = e0 * _phi(c, dt)
+        W[0] -= g0 * eta0 * k
+        W[1] -= g1 * eta1 * k
+        np.clip(W, self.lo, self.hi, out=W)
+
+    @property
+    def kp(self) -> float:
+        return float(self.W[0])
+
+    @property
+    def kd(self) -> float:
+        return float(self.W[1])
+
+
+class LengthAdaptation:
+    """â = [D̂1, D̂3, D̂5, D̂7] under (3.11d), integrated exactly per step, projected on its range."""
+
+    def __init__(self, a0: np.ndarray, gamma: np.ndarray, length_range: np.ndarray) -> None:
+        self.a = np.array(a0, float)
+        self.gamma = np.asarray(gamma, float)
+        self.lo, self.hi = float(length_range[0]), float(length_range[1])
+        np.clip(self.a, self.lo, self.hi, out=self.a)
+
+    def update(self, Y: np.ndarray, xdot: np.ndarray, dt: float) -> None:
+        """One step of dâ/dt = −Γ₂ Yᵀ(Y â − ẋ) with Y (3×4) and ẋ (3) frozen over dt."""
+        GYt = self.gamma[:, None] * Y.T  # Γ₂ Yᵀ (4×3)
+        e0 = Y @ self.a - xdot
+        K = Y @ GYt  # Y Γ₂ Yᵀ (3×3), symmetric PSD
+        lam, Q = np.linalg.eigh(K)
+        phi = np.array([_phi(max(l, 0.0), dt) for l in lam])
+        self.a -= GYt @ (Q @ (phi * (Q.T @ e0)))
+        np.clip(self.a, self.lo, self.hi, out=self.a)

@@ -1,0 +1,55 @@
+"""Outer loop: the estimated reference velocity ẋ̂_r of eq. (3.9), as decided in NOTES.md.
+
+Along the surface normal n (admittance, with the signed penetration s = n·(p₀ − x), s_d = 0):
+
+    ṡ_r = (F_d − K̂p s) / K̂d            → settles at s = F_d/K̂p, i.e. F = F_d when K̂p = k_p,
+
+and ṡ = −n·ẋ, so the normal part of the Cartesian reference is −n ṡ_r. Out of contact
+(s < 0) the same law pushes towards the surface. In the tangent plane (P_t = I − n nᵀ):
+
+    ẋ_t = P_t (ẋ_d + K_t (x_d − x)).
+
+Orientation (6-row "pose" task): ω_r = K_o · log(R_d Rᵀ) (world-frame rotation vector from the
+current to the desired orientation; R_d is held at the initial orientation). The task reference
+is b = [ẋ_r; ω_r] (6 rows) or ẋ_r (3 rows, "position").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+
+class AdmittanceReference:
+    """Computes b = ẋ̂_r (3 or 6 rows) per step into a preallocated vector."""
+
+    def __init__(self, normal: np.ndarray, plane_offset: float, tangential_gain: float,
+                 orientation_gain: float, rows: int) -> None:
+        self.n = np.asarray(normal, float)
+        self.offset = float(plane_offset)  # n·p₀ of the known (nominal) plane
+        self.P_t = np.eye(3) - np.outer(self.n, self.n)
+        self.k_t = float(tangential_gain)
+        self.k_o = float(orientation_gain)
+        self.rows = rows
+        self.b = np.zeros(rows)
+        self.ori_err = np.zeros(3)
+
+    def penetration(self, x: np.ndarray) -> float:
+        """s = n·(p₀ − x) on the known plane (m)."""
+        return self.offset - float(self.n @ x)
+
+    def normal_rate(self, s: float, force_d: float, kp_hat: float, kd_hat: float) -> float:
+        """ṡ_r = (F_d − K̂p s)/K̂d (m/s), eq. (3.9) along the normal."""
+        return (force_d - kp_hat * s) / kd_hat
+
+    def compute(self, x: np.ndarray, x_d: np.ndarray, xdot_d: np.ndarray, R: np.ndarray,
+                R_d: np.ndarray, force_d: float, kp_hat: float, kd_hat: float) -> np.ndarray:
+        """Return b (written in place in ``self.b``); also sets ``self.ori_err`` = log(R_d Rᵀ)."""
+        s = self.penetration(x)
+        sdot_r = self.normal_rate(s, force_d, kp_hat, kd_hat)
+        b = self.b
+        b[:3] = self.P_t @ (xdot_d + self.k_t * (x_d - x)) - sdot_r * self.n
+        self.ori_err[:] = pin.log3(R_d @ R.T)
+        if self.rows == 6:
+            b[3:] = self.k_o * self.ori_err
+        return b

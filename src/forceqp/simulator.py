@@ -1,0 +1,245 @@
+"""The closed loop of §3.4 at control period dt, with any backend in the QP's place.
+
+Per step k (t_k = k dt), with ω_{−1} = θ̇0 = 0 and sensing causal:
+
+1. kinematics at θ_k (one Pinocchio pass, :mod:`forceqp.robot`);
+2. sensing on the true arm a: x_k = x(θ_k, a), ẋ_k = J(θ_k, a) ω_{k−1} = Y(θ_k, ω_{k−1}) a,
+   the true force F_k = max(0, k_p s_k + k_d ṡ_k) for s_k > 0 (:mod:`forceqp.contact`) and its
+   sensor reading;
+3. adaptation (3.11c) on steps with a positive reading in contact and (3.11d) every step
+   (:mod:`forceqp.adaptation`); a non-finite reading skips the update (``adapt_skipped``);
+4. reference velocity (3.9) from the updated estimates (:mod:`forceqp.admittance`), the
+   escape-velocity box (:mod:`forceqp.bounds`), J(θ_k, â) — the step problem (3.10)
+   (:mod:`forceqp.problem`), updated in place;
+5. the backend's solve; for QP-solver backends, the fallback (below) if needed;
+6. θ_{k+1} = θ_k + dt ω_k (joint velocities held over the period).
+
+Fallback: when a QP-solver backend's status is not ``optimal``, or the loop's own check of its
+output fails (‖Aω − b‖∞ or the box violation above the profile's check tolerance, 1e-4 in
+``default``, 1e-7 in ``high``), the loop applies the least-squares compromise inside the box
+(min ‖Ĵω − ẋ̂_r‖², then ‖ω‖²) from the reference solver, and records ``fallback = 1``. The
+backend's state is not touched. The chapter's methods (rnn, pjmi, pjmi-clip) are applied as
+they are. A run whose applied ω is non-finite stops there (``trace.attrs["diverged"]``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from . import solvers
+from .adaptation import ForceAdaptation, LengthAdaptation
+from .admittance import AdmittanceReference
+from .bounds import escape_velocity_bounds
+from .contact import ForceSensor, Surface
+from .problem import RELAXED_RHO, StepProblemBuffer
+from .robot import IiwaKinematics
+from .scenario import Scenario, load_scenario
+from .solvers.base import Backend, StepSolution, Status
+from .trace import A_HAT, COL, DTHETA, POS, POS_D, STATUS_CODE, THETA, TraceBuffer
+from .trajectory import ForceProfile, Path
+
+#: observer(k, problem, solution, omega_applied, fallback) — called after each timed step.
+Observer = Callable[[int, Any, StepSolution, np.ndarray, int], None]
+#: A joint angle beyond this (rad) counts as divergence.
+DIVERGENCE_RAD = 1.0e3
+
+
+def _fallback_solver() -> Callable[[Any], StepSolution]:
+    from .solvers.reference import least_squares_in_box
+
+    return least_squares_in_box
+
+
+class Simulation:
+    """One closed-loop run of a scenario with one backend (built once, reusable via :meth:`run`).
+
+    Args:
+        scenario: a :class:`Scenario`, a shipped name, or a path to a TOML file.
+        solver: a backend name (see ``forceqp.solvers.available()``) or a Backend instance.
+        profile: settings profile, ``"default"`` or ``"high"``.
+        settings: backend settings (keyword arguments of ``solvers.make``).
+        relaxed: solve the always-feasible relaxed problem (slack on the equality).
+        duration, dt: override the scenario's.
+    """
+
+    def __init__(self, scenario: Scenario | str, solver: str | Backend = "reference",
+                 profile: str = "default", settings: Mapping[str, Any] | None = None,
+                 relaxed: bool = False, rho: float = RELAXED_RHO,
+                 duration: float | None = None, dt: float | None = None) -> None:
+        sc = load_scenario(scenario).with_overrides(duration=duration, dt=dt)
+        self.scenario = sc
+        if isinstance(solver, Backend):
+            self.backend = solver
+            self.solver_name = solver.name
+        else:
+            self.backend = solvers.make(solver, profile=profile, **dict(settings or {}))
+            self.solver_name = solver
+        self.profile = self.backend.profile
+        self.relaxed = relaxed
+        self.backend.bind_loop(sc.dt, sc.controller.epsilon)
+        self.kin = IiwaKinematics()
+        self.buffer = StepProblemBuffer(sc.rows, relaxed=relaxed, rho=rho)
+        self._fallback = _fallback_solver() if self.backend.is_qp_solver else None
+
+    def run(self, observer: Observer | None = None,
+            progress: Callable[[int, int], None] | None = None, progress_every: int = 500):
+        """Run the loop from the scenario's initial state; return the trace DataFrame.
+
+        ``trace.attrs`` holds ``scenario``, ``solver``, ``profile``, ``relaxed``, ``dt``,
+        ``diverged``, ``setup_us`` (backend setup time summed) and ``settings``.
+        """
+        sc = self.scenario
+        rb, sf, ct = sc.robot, sc.surface, sc.controller
+        kin, backend, buf = self.kin, self.backend, self.buffer
+        backend.reset()
+        n, rows, dt, steps = 7, sc.rows, sc.dt, sc.steps
+        a_true = rb.lengths.copy()
+        surface = Surface(sf, sc.faults)
+        sensor = ForceSensor(sc.faults)
+        path, force_d = Path(sc.path), ForceProfile(sc.force)
+        ref = AdmittanceReference(sf.normal, float(sf.normal @ sf.point), ct.tangential_gain,
+                                  ct.orientation_gain, rows)
+        normal = ref.n
+        fadapt = ForceAdaptation(sf.stiffness_estimate, sf.damping_estimate, ct.gamma_w,
+                                 ct.stiffness_range, ct.damping_range)
+        ladapt = LengthAdaptation(rb.lengths_estimate, ct.gamma_a, ct.length_range)
+        adapt, printed_eta = ct.adapt, ct.eta == "printed"
+        tmin, tmax, dmin, dmax, alpha = rb.theta_min, rb.theta_max, rb.dtheta_min, rb.dtheta_max, ct.alpha
+        tol = backend.check_tol
+        fallback_fn = self._fallback
+        is_qp = backend.is_qp_solver
+
+        theta = rb.theta0.astype(float).copy()
+        omega_prev = np.zeros(n)
+        if hasattr(backend, "set_state"):
+            backend.set_state(omega_prev)
+        kin.update(theta)
+        R_d = kin.rotation().copy()
+        x_d, xdot_d = np.zeros(3), np.zeros(3)
+        lb, ub = np.zeros(n), np.zeros(n)
+        J = np.zeros((rows, n))
+        trace = TraceBuffer(steps)
+        data = trace.data
+        setup_ns = 0
+        diverged = False
+        c_t, c_ori, c_fm, c_ft, c_fd = COL["t"], COL["ori_err_rad"], COL["force_n"], COL["force_true_n"], COL["force_d_n"]
+        c_kp, c_kd, c_eq, c_box = COL["kp_hat"], COL["kd_hat"], COL["eq_residual"], COL["box_violation"]
+        c_av, c_vv, c_st, c_fb = COL["angle_violation"], COL["velocity_violation"], COL["status"], COL["fallback"]
+        c_sk, c_su, c_stp = COL["adapt_skipped"], COL["solve_us"], COL["step_us"]
+        optimal = Status.OPTIMAL
+
+        for k in range(steps):
+            t0 = time.perf_counter_ns()
+            t = k * dt
+            # 1-2. kinematics and sensing on the true arm
+            kin.update(theta)
+            x = kin.position_at(a_true)
+            R = kin.rotation()
+            Y = kin.regressor(omega_prev)
+            xdot = Y @ a_true
+            f_true, _, _ = surface.force(x, xdot, t)
+            f_meas = sensor.measure(f_true, t)
+            path.evaluate(t, x_d, xdot_d)
+            fd = force_d(t)
+            # 3. adaptation (estimates after this step's update are used below)
+            skipped = 0
+            if adapt:
+                if math.isfinite(f_meas):
+                    s = ref.penetration(x)
+                    if f_meas > 0.0 and s > 0.0:
+                        if printed_eta:
+                            eta1 = ref.normal_rate(s, fd, fadapt.W[0], fadapt.W[1])
+                        else:
+                            eta1 = -float(normal @ xdot)
+                        fadapt.update(s, eta1, f_meas, dt)
+                    ladapt.update(Y, xdot, dt)
+                else:
+                    skipped = 1
+            kp_hat, kd_hat = fadapt.W[0], fadapt.W[1]
+            a_hat = ladapt.a
+            # 4. step problem
+            b = ref.compute(x, x_d, xdot_d, R, R_d, fd, kp_hat, kd_hat)
+            escape_velocity_bounds(theta, tmin, tmax, dmin, dmax, alpha, lb, ub)
+            kin.jacobian_at(a_hat, rows, out=J)
+            problem = buf.update(J, b, lb, ub)
+            # 5. solve (+ fallback)
+            try:
+                sol = backend.solve(problem)
+            except Exception as exc:  # a backend bug must not end the run silently
+                sol = StepSolution(np.zeros(problem.P.shape[0]), Status.ERROR, info={"error": repr(exc)})
+            setup_ns += sol.setup_ns
+            xs = sol.x
+            omega = xs[:n]
+            finite = bool(np.isfinite(xs).all())
+            if finite:
+                eqr = float(np.abs(problem.A @ xs - problem.b).max())
+                boxv = max(0.0, float((problem.lb - xs).max()), float((xs - problem.ub).max()))
+            else:
+                eqr = boxv = math.inf
+            fell_back = 0
+            if is_qp and (sol.status is not optimal or eqr > tol or boxv > tol):
+                omega = fallback_fn(problem).x[:n]
+                fell_back = 1
+            step_ns = time.perf_counter_ns() - t0
+            if observer is not None:
+                observer(k, problem, sol, omega, fell_back)
+            # trace row
+            row = data[k]
+            row[c_t] = t
+            row[THETA] = theta
+            row[DTHETA] = omega
+            row[POS] = x
+            row[POS_D] = x_d
+            row[c_ori] = math.sqrt(float(ref.ori_err @ ref.ori_err))
+            row[c_fm] = f_meas
+            row[c_ft] = f_true
+            row[c_fd] = fd
+            row[c_kp] = kp_hat
+            row[c_kd] = kd_hat
+            row[A_HAT] = a_hat
+            row[c_eq] = eqr
+            row[c_box] = boxv
+            row[c_av] = max(0.0, float((tmin - theta).max()), float((theta - tmax).max()))
+            row[c_vv] = max(0.0, float((dmin - omega).max()), float((omega - dmax).max()))
+            row[c_st] = STATUS_CODE[sol.status.value]
+            row[c_fb] = fell_back
+            row[c_sk] = skipped
+            row[c_su] = sol.solve_ns * 1e-3
+            row[c_stp] = step_ns * 1e-3
+            trace.rows = k + 1
+            if progress is not None and (k % progress_every == 0 or k == steps - 1):
+                progress(k + 1, steps)
+            # 6. integrate
+            if not np.isfinite(omega).all():
+                diverged = True
+                break
+            theta = theta + dt * omega
+            if np.abs(theta).max() > DIVERGENCE_RAD:
+                diverged = True
+                break
+            omega_prev = np.array(omega, dtype=float)
+
+        df = trace.to_frame()
+        df.attrs.update(
+            scenario=sc.name, solver=self.solver_name, profile=self.profile, relaxed=self.relaxed,
+            dt=dt, task=sc.task, diverged=diverged, setup_us=setup_ns * 1e-3,
+            settings=dict(backend.settings),
+        )
+        return df
+
+
+def simulate(scenario: Scenario | str, solver: str | Backend = "reference", profile: str = "default",
+             settings: Mapping[str, Any] | None = None, relaxed: bool = False,
+             duration: float | None = None, dt: float | None = None,
+             observer: Observer | None = None, progress: Callable[[int, int], None] | None = None):
+    """Run a scenario with a backend and return its trace (a ``pandas.DataFrame``).
+
+    >>> trace = simulate("circle", solver="osqp", duration=2.0)
+    """
+    sim = Simulation(scenario, solver, profile=profile, settings=settings, relaxed=relaxed,
+                     duration=duration, dt=dt)
+    return sim.run(observer=observer, progress=progress)
