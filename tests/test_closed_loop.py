@@ -1,0 +1,82 @@
+"""Closed-loop claims of the core issue, with the exact reference backend in the loop."""
+
+import numpy as np
+import pytest
+
+import forceqp
+from forceqp.scenario import load_scenario
+
+TH = [f"theta_{i}" for i in range(1, 8)]
+
+
+def tangential_error(trace, scenario):
+    n = scenario.surface.normal
+    d = trace[["x", "y", "z"]].to_numpy() - trace[["x_d", "y_d", "z_d"]].to_numpy()
+    d -= np.outer(d @ n, n)
+    return np.linalg.norm(d, axis=1)
+
+
+def assert_no_limit_violation(trace):
+    assert trace["angle_violation"].max() <= 1e-9
+    assert trace["velocity_violation"].max() <= 1e-9
+    assert not trace.attrs["diverged"]
+
+
+@pytest.fixture(scope="module")
+def circle_10s():
+    return forceqp.simulate("circle", solver="reference", duration=10.0)
+
+
+@pytest.mark.parametrize("name", ["circle", "rhodonea"])
+def test_curve_tracking_after_settle(name, circle_10s):
+    sc = load_scenario(name)
+    trace = circle_10s if name == "circle" else forceqp.simulate(name, solver="reference", duration=6.0)
+    assert len(trace) == int(round((10.0 if name == "circle" else 6.0) / sc.dt))
+    steady = trace["t"].to_numpy() >= sc.settle_time
+    err = tangential_error(trace, sc)
+    assert err[steady].max() < 1e-3
+    assert np.all(trace["kp_hat"] > 0) and np.all(trace["kd_hat"] > 0)
+    assert trace["kp_hat"].max() <= sc.controller.stiffness_range[1]
+    assert np.all(np.isfinite(trace[["kp_hat", "kd_hat", "a_hat_1", "a_hat_2", "a_hat_3", "a_hat_4"]]))
+    assert_no_limit_violation(trace)
+
+
+def test_fixed_points_reach_each_target_within_one_second():
+    sc = load_scenario("fixed-points")
+    trace = forceqp.simulate(sc, solver="reference", duration=7.0)
+    t = trace["t"].to_numpy()
+    err = tangential_error(trace, sc)
+    for start, end in ((0.0, 5.0), (5.0, 7.0)):
+        seg = (t >= start + 1.0) & (t < end)
+        assert err[seg].max() < 5e-3, (start, err[seg].max())
+    assert_no_limit_violation(trace)
+
+
+def test_force_error_shrinks_over_the_run(circle_10s):
+    """K̂p converges slowly (NOTES.md: rate Γ₁s² ≈ 0.09/s), so the force error decays slowly.
+
+    Seen with this loop on `circle` (mean |F − F_d| over one second): 1.7 N at 2 s, 0.8 N at
+    10 s, 0.37 N at 19 s — an exponential decay at ≈ 0.095/s.
+    """
+    t = circle_10s["t"].to_numpy()
+    ferr = np.abs(circle_10s["force_true_n"] - circle_10s["force_d_n"]).to_numpy()
+    early = ferr[(t >= 2.0) & (t < 3.0)].mean()
+    late = ferr[(t >= 9.0) & (t < 10.0)].mean()
+    assert late < 0.85 * early
+    # and K̂p moves towards the true 5000 N/m from its 4500 start
+    kp = circle_10s["kp_hat"].to_numpy()
+    assert kp[-1] > kp[np.searchsorted(t, 2.0)] > 4500.0
+
+
+def test_trace_columns_and_causality(circle_10s):
+    from forceqp.trace import COLUMNS
+
+    assert tuple(circle_10s.columns) == COLUMNS
+    tr = circle_10s.iloc[:50]
+    # θ_{k+1} = θ_k + dt ω_k
+    th = tr[TH].to_numpy()
+    w = tr[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    np.testing.assert_allclose(th[1:], th[:-1] + 0.001 * w[:-1], atol=1e-15)
+    assert circle_10s["force_true_n"].iloc[0] == 0.0  # starts 16 mm above the plane
+    assert set(circle_10s["status"].unique()) <= {"optimal", "infeasible", "inaccurate",
+                                                   "iteration_limit", "error"}
