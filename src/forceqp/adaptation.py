@@ -35,14 +35,46 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
+@njit(cache=True)
 def _phi(c: float, dt: float) -> float:
     """(1 − e^{−c dt})/c, with its limit dt at c → 0."""
     x = c * dt
     if x < 1e-8:
         return dt * (1.0 - 0.5 * x)
     return -math.expm1(-x) / c
+
+
+@njit(cache=True)
+def force_flow(W: np.ndarray, gamma: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               eta0: float, eta1: float, force: float, dt: float) -> None:
+    """Ŵ ← exact flow of dŴ/dt = −Γ₁η(Ŵᵀη − F) over dt (η, F frozen), then projection."""
+    e0 = W[0] * eta0 + W[1] * eta1 - force
+    c = gamma[0] * eta0 * eta0 + gamma[1] * eta1 * eta1
+    k = e0 * _phi(c, dt)
+    W[0] = min(max(W[0] - gamma[0] * eta0 * k, lo[0]), hi[0])
+    W[1] = min(max(W[1] - gamma[1] * eta1 * k, lo[1]), hi[1])
+
+
+@njit(cache=True)
+def length_flow(a: np.ndarray, gamma: np.ndarray, lo: float, hi: float, Y: np.ndarray,
+                xdot: np.ndarray, dt: float) -> None:
+    """â ← exact flow of dâ/dt = −Γ₂Yᵀ(Yâ − ẋ) over dt (Y, ẋ frozen), then projection."""
+    GYt = np.empty((4, 3))
+    for i in range(4):
+        for r in range(3):
+            GYt[i, r] = gamma[i] * Y[r, i]
+    e0 = Y @ a - xdot
+    K = Y @ GYt
+    lam, Q = np.linalg.eigh(K)
+    w = Q.T @ e0
+    for r in range(3):
+        w[r] *= _phi(max(lam[r], 0.0), dt)
+    step = GYt @ (Q @ w)
+    for i in range(4):
+        a[i] = min(max(a[i] - step[i], lo), hi)
 
 
 class ForceAdaptation:
@@ -58,14 +90,7 @@ class ForceAdaptation:
 
     def update(self, eta0: float, eta1: float, force: float, dt: float) -> None:
         """One step of dŴ/dt = −Γ₁ η (Ŵᵀη − F) with η = [eta0, eta1] frozen over dt."""
-        g0, g1 = self.gamma
-        W = self.W
-        e0 = W[0] * eta0 + W[1] * eta1 - force
-        c = g0 * eta0 * eta0 + g1 * eta1 * eta1
-        k = e0 * _phi(c, dt)
-        W[0] -= g0 * eta0 * k
-        W[1] -= g1 * eta1 * k
-        np.clip(W, self.lo, self.hi, out=W)
+        force_flow(self.W, self.gamma, self.lo, self.hi, eta0, eta1, force, dt)
 
     @property
     def kp(self) -> float:
@@ -87,10 +112,4 @@ class LengthAdaptation:
 
     def update(self, Y: np.ndarray, xdot: np.ndarray, dt: float) -> None:
         """One step of dâ/dt = −Γ₂ Yᵀ(Y â − ẋ) with Y (3×4) and ẋ (3) frozen over dt."""
-        GYt = self.gamma[:, None] * Y.T  # Γ₂ Yᵀ (4×3)
-        e0 = Y @ self.a - xdot
-        K = Y @ GYt  # Y Γ₂ Yᵀ (3×3), symmetric PSD
-        lam, Q = np.linalg.eigh(K)
-        phi = np.array([_phi(max(l, 0.0), dt) for l in lam])
-        self.a -= GYt @ (Q @ (phi * (Q.T @ e0)))
-        np.clip(self.a, self.lo, self.hi, out=self.a)
+        length_flow(self.a, self.gamma, self.lo, self.hi, np.ascontiguousarray(Y), xdot, dt)

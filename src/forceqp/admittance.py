@@ -18,6 +18,25 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
+
+
+@njit(cache=True)
+def _reference(b, n, offset, k_t, k_o, x, x_d, xdot_d, ori_err, force_d, kp_hat, kd_hat):
+    """b[:3] = P_t(ẋ_d + K_t(x_d − x)) − n ṡ_r, ṡ_r = (F_d − K̂p s)/K̂d; b[3:] = K_o ori_err."""
+    s = offset - (n[0] * x[0] + n[1] * x[1] + n[2] * x[2])
+    sdot_r = (force_d - kp_hat * s) / kd_hat
+    v0 = xdot_d[0] + k_t * (x_d[0] - x[0])
+    v1 = xdot_d[1] + k_t * (x_d[1] - x[1])
+    v2 = xdot_d[2] + k_t * (x_d[2] - x[2])
+    vn = n[0] * v0 + n[1] * v1 + n[2] * v2
+    b[0] = v0 - vn * n[0] - sdot_r * n[0]
+    b[1] = v1 - vn * n[1] - sdot_r * n[1]
+    b[2] = v2 - vn * n[2] - sdot_r * n[2]
+    if b.shape[0] == 6:
+        b[3] = k_o * ori_err[0]
+        b[4] = k_o * ori_err[1]
+        b[5] = k_o * ori_err[2]
 
 
 class AdmittanceReference:
@@ -45,11 +64,7 @@ class AdmittanceReference:
     def compute(self, x: np.ndarray, x_d: np.ndarray, xdot_d: np.ndarray, R: np.ndarray,
                 R_d: np.ndarray, force_d: float, kp_hat: float, kd_hat: float) -> np.ndarray:
         """Return b (written in place in ``self.b``); also sets ``self.ori_err`` = log(R_d Rᵀ)."""
-        s = self.penetration(x)
-        sdot_r = self.normal_rate(s, force_d, kp_hat, kd_hat)
-        b = self.b
-        b[:3] = self.P_t @ (xdot_d + self.k_t * (x_d - x)) - sdot_r * self.n
         self.ori_err[:] = pin.log3(R_d @ R.T)
-        if self.rows == 6:
-            b[3:] = self.k_o * self.ori_err
-        return b
+        _reference(self.b, self.n, self.offset, self.k_t, self.k_o, x, x_d, xdot_d, self.ori_err,
+                   force_d, kp_hat, kd_hat)
+        return self.b

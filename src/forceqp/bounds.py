@@ -20,6 +20,19 @@ box never reaches a solver.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _escape_box(theta, theta_min, theta_max, dtheta_min, dtheta_max, alpha, lb, ub):
+    for i in range(theta.shape[0]):
+        lo = max(alpha * (theta_min[i] - theta[i]), dtheta_min[i])
+        hi = min(alpha * (theta_max[i] - theta[i]), dtheta_max[i])
+        if lo > hi:  # overshoot beyond a limit: drive the joint back (module docstring)
+            th = min(max(theta[i], theta_min[i]), theta_max[i])
+            lo = hi = min(max(alpha * (th - theta[i]), dtheta_min[i]), dtheta_max[i])
+        lb[i] = lo
+        ub[i] = hi
 
 
 def escape_velocity_bounds(
@@ -42,17 +55,9 @@ def escape_velocity_bounds(
         lb, ub: optional preallocated outputs of shape (n,).
     """
     if lb is None:
-        lb = np.empty_like(theta, dtype=float)
+        lb = np.empty(len(theta))
     if ub is None:
-        ub = np.empty_like(theta, dtype=float)
-    np.multiply(theta_min - theta, alpha, out=lb)
-    np.maximum(lb, dtheta_min, out=lb)
-    np.multiply(theta_max - theta, alpha, out=ub)
-    np.minimum(ub, dtheta_max, out=ub)
-    empty = lb > ub
-    if empty.any():
-        back = alpha * (np.clip(theta, theta_min, theta_max) - theta)
-        back = np.clip(back, dtheta_min, dtheta_max)
-        lb[empty] = back[empty]
-        ub[empty] = back[empty]
+        ub = np.empty(len(theta))
+    _escape_box(np.asarray(theta, float), np.asarray(theta_min, float), np.asarray(theta_max, float),
+                np.asarray(dtheta_min, float), np.asarray(dtheta_max, float), float(alpha), lb, ub)
     return lb, ub

@@ -13,10 +13,9 @@ The rotation does not depend on a, and the position is linear in it (d_2 = d_4 =
 so ``J_pos(θ, a) = Σ_k a_k J_k(θ)`` with ``J_k = ∂u_k/∂θ``, and the kinematic regressor of
 eq. (3.3) is ``Y(θ, ω) = [J_1 ω, …, J_4 ω]`` (3×4): ``J_pos(θ, a) ω = Y(θ, ω) a`` exactly.
 
-:class:`IiwaKinematics` builds one Pinocchio model once, the *unit basis* model with
-a = [1, 1, 1, 1] and a frame at the tip of each length segment; the tip of segment k sits at
-Σ_{i≤k} u_i, so u_k and J_k are differences of consecutive tip frames. Evaluating the true
-or the estimated arm is then a weighted sum with the length vector — never a model rebuild.
+:class:`IiwaKinematics` builds one Pinocchio model once and evaluates u_k(θ) and J_k(θ) from
+Pinocchio's joint axes at each θ. Evaluating the true or the estimated arm is then a weighted
+sum with the length vector — never a model rebuild.
 """
 
 from __future__ import annotations
@@ -25,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 N_JOINTS = 7
 N_LENGTHS = 4
@@ -70,6 +70,25 @@ def build_model(lengths: np.ndarray) -> pin.Model:
     return model
 
 
+@njit(cache=True)
+def _length_basis(axes: np.ndarray, U: np.ndarray, JK: np.ndarray) -> None:
+    """u_k = z_(2k−1) and J_k[:, j] = z_j × u_k for j < 2k−1 (zero otherwise), in place."""
+    for k in range(N_LENGTHS):
+        jk = 2 * k
+        ux, uy, uz = axes[0, jk], axes[1, jk], axes[2, jk]
+        U[0, k], U[1, k], U[2, k] = ux, uy, uz
+        for j in range(N_JOINTS):
+            if j < jk:
+                zx, zy, zz = axes[0, j], axes[1, j], axes[2, j]
+                JK[k, 0, j] = zy * uz - zz * uy
+                JK[k, 1, j] = zz * ux - zx * uz
+                JK[k, 2, j] = zx * uy - zy * ux
+            else:
+                JK[k, 0, j] = 0.0
+                JK[k, 1, j] = 0.0
+                JK[k, 2, j] = 0.0
+
+
 @dataclass(frozen=True)
 class Pose:
     """End-effector pose in the world frame: position (m) and rotation matrix."""
@@ -81,27 +100,27 @@ class Pose:
 class IiwaKinematics:
     """Pose, 6×7 world-aligned Jacobian and regressor of the iiwa for any length vector a.
 
-    Model and data are built once (Pinocchio's model/data split). :meth:`update` runs the one
-    Pinocchio pass at θ and caches the unit-basis quantities; the ``*_at`` methods then
-    combine them with a length vector at the cost of a few small matrix products, so the
-    true arm (sensing) and the estimated arm (control) share one kinematics pass per step.
+    Model and data are built once (Pinocchio's model/data split). :meth:`update` runs one
+    Pinocchio pass at θ (``computeJointJacobians``: forward kinematics and the world-frame
+    joint Jacobian, whose angular rows are the joint axes z_j) and derives the unit-basis
+    quantities from the axes: the length directions are joint axes,
+
+        u_1 = z_1, u_2 = z_3, u_3 = z_5, u_4 = z_7      (α_7 = 0: the tool axis is z_7),
+
+    and a joint j before segment k turns u_k about z_j, so ``J_k[:, j] = z_j × u_k`` for
+    j < 2k−1 and 0 otherwise. The ``*_at`` methods then combine these with a length vector at
+    the cost of a few small products, so the true arm (sensing) and the estimated arm
+    (control) share one kinematics pass per step. ``tests/test_robot.py`` checks all of this
+    against Pinocchio's own frame Jacobian of :func:`build_model` (a), an independent D-H
+    product, and finite differences.
     """
 
     def __init__(self) -> None:
         model = build_model(np.ones(N_LENGTHS))
-        # Frames at the tip of each length segment: joint (2k−1) placed Tz(1) in its frame.
-        self._tip_ids = []
-        for k, j in enumerate(LENGTH_JOINTS):
-            frame = pin.Frame(
-                f"tip{k + 1}", j + 1, pin.SE3(np.eye(3), np.array([0.0, 0.0, 1.0])),
-                pin.FrameType.OP_FRAME,
-            )
-            self._tip_ids.append(model.addFrame(frame))
-        self._tool_id = model.getFrameId("tool")
         self.model = model
         self.data = model.createData()
-        self._theta = np.full(N_JOINTS, np.nan)
-        # Caches filled by update(): U[:, k] = u_k (3×4), JK[k] = J_k (3×7), rotation, Jω (3×7).
+        self._last_joint = model.njoints - 1
+        # Caches filled by update(): U[:, k] = u_k (3×4), JK[k] = J_k (3×7), rotation, J_ang.
         self._U = np.zeros((3, N_LENGTHS))
         self._JK = np.zeros((N_LENGTHS, 3, N_JOINTS))
         self._JK_flat = self._JK.reshape(N_LENGTHS, 3 * N_JOINTS)
@@ -110,24 +129,12 @@ class IiwaKinematics:
 
     # -- one Pinocchio pass per configuration -------------------------------------------
     def update(self, theta: np.ndarray) -> None:
-        """Run forward kinematics and joint Jacobians at θ (cached: a repeat θ is free)."""
-        theta = np.asarray(theta, dtype=float)
-        if np.array_equal(theta, self._theta):
-            return
-        model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, theta)
-        pin.updateFramePlacements(model, data)
-        prev_p = np.zeros(3)
-        prev_j = np.zeros((3, N_JOINTS))
-        for k, fid in enumerate(self._tip_ids):
-            p = data.oMf[fid].translation
-            jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-            self._U[:, k] = p - prev_p
-            self._JK[k] = jac - prev_j
-            prev_p, prev_j = p, jac
-        self._R = data.oMf[self._tool_id].rotation.copy()
-        self._J_ang = pin.getFrameJacobian(model, data, self._tool_id, pin.LOCAL_WORLD_ALIGNED)[3:]
-        self._theta = theta.copy()
+        """Run forward kinematics and joint Jacobians at θ; the ``*_at`` methods then use θ."""
+        pin.computeJointJacobians(self.model, self.data, theta)
+        axes = self.data.J[3:]
+        self._J_ang[:] = axes
+        _length_basis(axes, self._U, self._JK)
+        self._R[:] = self.data.oMi[self._last_joint].rotation
 
     # -- combinations with a length vector ----------------------------------------------
     def position_at(self, lengths: np.ndarray) -> np.ndarray:

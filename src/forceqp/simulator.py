@@ -29,6 +29,7 @@ import time
 from typing import Any, Callable, Mapping
 
 import numpy as np
+from numba import njit
 
 from . import solvers
 from .adaptation import ForceAdaptation, LengthAdaptation
@@ -39,13 +40,75 @@ from .problem import RELAXED_RHO, StepProblemBuffer
 from .robot import IiwaKinematics
 from .scenario import Scenario, load_scenario
 from .solvers.base import Backend, StepSolution, Status
-from .trace import A_HAT, COL, DTHETA, POS, POS_D, STATUS_CODE, THETA, TraceBuffer
+from .trace import COL, COLUMNS, STATUS_CODE, TraceBuffer
 from .trajectory import ForceProfile, Path
 
 #: observer(k, problem, solution, omega_applied, fallback) — called after each timed step.
 Observer = Callable[[int, Any, StepSolution, np.ndarray, int], None]
+STEP_US = COL["step_us"]
 #: A joint angle beyond this (rad) counts as divergence.
 DIVERGENCE_RAD = 1.0e3
+
+
+@njit(cache=True)
+def _residuals(A, b, lb, ub, x):
+    """(‖A x − b‖∞, max(0, lb − x, x − ub)∞); (inf, inf) when x is not finite."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return np.inf, np.inf
+    eq = 0.0
+    for r in range(A.shape[0]):
+        acc = -b[r]
+        for c in range(A.shape[1]):
+            acc += A[r, c] * x[c]
+        eq = max(eq, abs(acc))
+    box = 0.0
+    for i in range(x.shape[0]):
+        box = max(box, lb[i] - x[i], x[i] - ub[i])
+    return eq, box
+
+
+@njit(cache=True)
+def _violation(v, lo, hi):
+    """max(0, lo − v, v − hi)∞."""
+    out = 0.0
+    for i in range(v.shape[0]):
+        out = max(out, lo[i] - v[i], v[i] - hi[i])
+    return out
+
+
+@njit(cache=True)
+def _record(row, t, theta, omega, x, x_d, ori, f_meas, f_true, fd, kp, kd, a_hat, eqr, boxv,
+            angle_v, vel_v, status, fallback, skipped, solve_us, step_us):
+    """Write one trace row in the order of :data:`forceqp.trace.COLUMNS`."""
+    row[0] = t
+    for i in range(7):
+        row[1 + i] = theta[i]
+        row[8 + i] = omega[i]
+    for i in range(3):
+        row[15 + i] = x[i]
+        row[18 + i] = x_d[i]
+    row[21] = ori
+    row[22] = f_meas
+    row[23] = f_true
+    row[24] = fd
+    row[25] = kp
+    row[26] = kd
+    for i in range(4):
+        row[27 + i] = a_hat[i]
+    row[31] = eqr
+    row[32] = boxv
+    row[33] = angle_v
+    row[34] = vel_v
+    row[35] = status
+    row[36] = fallback
+    row[37] = skipped
+    row[38] = solve_us
+    row[39] = step_us
+
+
+assert COLUMNS[1] == "theta_1" and COLUMNS[15] == "x" and COLUMNS[27] == "a_hat_1" \
+    and COLUMNS[39] == "step_us" and len(COLUMNS) == 40, "update _record with the trace columns"
 
 
 def _fallback_solver() -> Callable[[Any], StepSolution]:
@@ -126,10 +189,6 @@ class Simulation:
         data = trace.data
         setup_ns = 0
         diverged = False
-        c_t, c_ori, c_fm, c_ft, c_fd = COL["t"], COL["ori_err_rad"], COL["force_n"], COL["force_true_n"], COL["force_d_n"]
-        c_kp, c_kd, c_eq, c_box = COL["kp_hat"], COL["kd_hat"], COL["eq_residual"], COL["box_violation"]
-        c_av, c_vv, c_st, c_fb = COL["angle_violation"], COL["velocity_violation"], COL["status"], COL["fallback"]
-        c_sk, c_su, c_stp = COL["adapt_skipped"], COL["solve_us"], COL["step_us"]
         optimal = Status.OPTIMAL
 
         for k in range(steps):
@@ -174,42 +233,21 @@ class Simulation:
             setup_ns += sol.setup_ns
             xs = sol.x
             omega = xs[:n]
-            finite = bool(np.isfinite(xs).all())
-            if finite:
-                eqr = float(np.abs(problem.A @ xs - problem.b).max())
-                boxv = max(0.0, float((problem.lb - xs).max()), float((xs - problem.ub).max()))
-            else:
-                eqr = boxv = math.inf
+            eqr, boxv = _residuals(problem.A, problem.b, problem.lb, problem.ub, xs)
             fell_back = 0
             if is_qp and (sol.status is not optimal or eqr > tol or boxv > tol):
                 omega = fallback_fn(problem).x[:n]
                 fell_back = 1
-            step_ns = time.perf_counter_ns() - t0
-            if observer is not None:
+            # trace row (step_us is filled in once the step's time is known)
+            oe = ref.ori_err
+            _record(data[k], t, theta, omega, x, x_d,
+                    math.sqrt(oe[0] * oe[0] + oe[1] * oe[1] + oe[2] * oe[2]), f_meas, f_true, fd,
+                    kp_hat, kd_hat, a_hat, eqr, boxv, _violation(theta, tmin, tmax),
+                    _violation(omega, dmin, dmax), STATUS_CODE[sol.status.value], fell_back,
+                    skipped, sol.solve_ns * 1e-3, 0.0)
+            data[k, STEP_US] = (time.perf_counter_ns() - t0) * 1e-3
+            if observer is not None:  # measurement, outside the timed step
                 observer(k, problem, sol, omega, fell_back)
-            # trace row
-            row = data[k]
-            row[c_t] = t
-            row[THETA] = theta
-            row[DTHETA] = omega
-            row[POS] = x
-            row[POS_D] = x_d
-            row[c_ori] = math.sqrt(float(ref.ori_err @ ref.ori_err))
-            row[c_fm] = f_meas
-            row[c_ft] = f_true
-            row[c_fd] = fd
-            row[c_kp] = kp_hat
-            row[c_kd] = kd_hat
-            row[A_HAT] = a_hat
-            row[c_eq] = eqr
-            row[c_box] = boxv
-            row[c_av] = max(0.0, float((tmin - theta).max()), float((theta - tmax).max()))
-            row[c_vv] = max(0.0, float((dmin - omega).max()), float((omega - dmax).max()))
-            row[c_st] = STATUS_CODE[sol.status.value]
-            row[c_fb] = fell_back
-            row[c_sk] = skipped
-            row[c_su] = sol.solve_ns * 1e-3
-            row[c_stp] = step_ns * 1e-3
             trace.rows = k + 1
             if progress is not None and (k % progress_every == 0 or k == steps - 1):
                 progress(k + 1, steps)

@@ -16,8 +16,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .scenario import ForceSpec, PathSpec
+
+
+@njit(cache=True)
+def _combine(x_out, v_out, c, u, v, a_u, a_v, da_u, da_v):
+    """x = c + a_u u + a_v v,  ẋ = da_u u + da_v v."""
+    for i in range(3):
+        x_out[i] = c[i] + a_u * u[i] + a_v * v[i]
+        v_out[i] = da_u * u[i] + da_v * v[i]
 
 
 class Path:
@@ -64,8 +73,7 @@ class Path:
             a_u, a_v = g * self._au * c, g * self._av * s
             da_u = dg * self._au * c - g * self._au * w * s
             da_v = dg * self._av * s + g * self._av * w * c
-        x_out[:] = self._c + a_u * self._u + a_v * self._v
-        v_out[:] = da_u * self._u + da_v * self._v
+        _combine(x_out, v_out, self._c, self._u, self._v, a_u, a_v, da_u, da_v)
 
     def position(self, t: float) -> np.ndarray:
         x, v = np.empty(3), np.empty(3)
