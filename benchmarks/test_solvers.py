@@ -1,0 +1,177 @@
+"""Solver-only benchmark: the recorded closed-loop QP sequences replayed through every backend.
+
+Each scenario's sequence (``benchmarks/data/<scenario>.npz``, recorded once with ``reference``
+in the loop, format in :mod:`forceqp.export`) is written step by step into ONE
+``StepProblemBuffer`` problem — the object the loop hands to backends, updated in place — and
+solved by a fresh backend (``reset()`` at the start of each round, warm start from step to step
+as in the loop). Every backend therefore solves exactly the same problems (3.10) in the same
+order. Per solve we keep
+
+- ``solve``: ``StepSolution.solve_ns`` (the backend's own timing of its native call), and
+- ``call``: wall time of ``backend.solve(problem)`` (data update, wrapper, output checks),
+
+and report median and p99 over all rounds in ``benchmark.extra_info`` (µs). The first step
+of each round (cold: setup, no warm start) is left out of the statistics.
+
+``daqp-native`` is the in-run yardstick: DAQP's own Python API (``daqp.Model``) with one
+persistent model set up on the first step (simple bounds first, then the m equality rows with
+sense 5), then ``update(A, bupper, blower)`` and ``solve()`` each step; ``update`` without
+``sense`` keeps the previous solve's working set, i.e. it is warm-started. Its ``solve`` time
+is ``Model.solve()`` alone, its ``call`` time includes ``update``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from forceqp import solvers
+from forceqp.problem import StepProblemBuffer
+from forceqp.scenario import load_scenario
+from forceqp.solvers.base import StepSolution, Status
+
+DAQP_NATIVE = "daqp-native"
+DAQP_STATUS = {1: Status.OPTIMAL, 2: Status.OPTIMAL, -1: Status.INFEASIBLE, -2: Status.ITERATION_LIMIT}
+
+
+class DaqpNative:
+    """DAQP through its own API with a persistent, warm-started ``daqp.Model``.
+
+    The step QP (3.10) in DAQP's form: min ½xᵀHx + fᵀx s.t. blower ≤ [x; A x] ≤ bupper with
+    H = P, f = q, the first n bounds the box and the last m rows equalities (sense 5,
+    blower = bupper = b).
+    """
+
+    name = DAQP_NATIVE
+    is_qp_solver = True
+
+    def __init__(self) -> None:
+        import daqp
+
+        self._daqp = daqp
+        self._model = None
+        self._shape: tuple[int, int] | None = None
+
+    def bind_loop(self, dt: float, epsilon: float) -> None:
+        pass
+
+    def reset(self) -> None:
+        self._model = None
+
+    def solve(self, problem) -> StepSolution:
+        n, m = problem.P.shape[0], problem.A.shape[0]
+        if self._model is None or self._shape != (n, m):
+            self._shape = (n, m)
+            self._bu = np.empty(n + m)
+            self._bl = np.empty(n + m)
+            self._sense = np.concatenate([np.zeros(n), np.full(m, 5)]).astype(np.int32)
+        bu, bl = self._bu, self._bl
+        bu[:n] = problem.ub
+        bu[n:] = problem.b
+        bl[:n] = problem.lb
+        bl[n:] = problem.b
+        t0 = time.perf_counter_ns()
+        setup = 0
+        try:
+            if self._model is None:
+                self._model = self._daqp.Model()
+                self._model.setup(np.array(problem.P, dtype=float), np.array(problem.q, dtype=float),
+                                  np.array(problem.A, dtype=float), bu, bl, self._sense)
+                setup = time.perf_counter_ns() - t0
+            else:
+                self._model.update(A=problem.A, bupper=bu, blower=bl)
+            t1 = time.perf_counter_ns()
+            x, _, flag, info = self._model.solve()
+            t2 = time.perf_counter_ns()
+        except Exception as exc:  # pragma: no cover
+            self._model = None
+            return StepSolution(np.zeros(n), Status.ERROR, info={"error": repr(exc)})
+        return StepSolution(np.asarray(x, dtype=float), DAQP_STATUS.get(int(flag), Status.ERROR),
+                            iterations=int(info.get("iterations", 0)), solve_ns=t2 - t1, setup_ns=setup)
+
+
+def make_backend(name: str):
+    return DaqpNative() if name == DAQP_NATIVE else solvers.make(name)
+
+
+def replay(backend, seq: dict, epsilon: float, keep: bool = False) -> dict[str, np.ndarray]:
+    """Solve every step of ``seq`` in order on one reused problem; return timings and outputs."""
+    P, q, A, b, lb, ub = (seq[k] for k in ("P", "q", "A", "b", "lb", "ub"))
+    K, m, n = A.shape
+    buf = StepProblemBuffer(m, n)
+    pr = buf.problem
+    pr.P[:] = P[0]
+    pr.q[:] = q[0]
+    backend.bind_loop(seq["dt"], epsilon)
+    backend.reset()
+    if hasattr(backend, "set_state"):
+        backend.set_state(np.zeros(n))
+    solve_ns = np.empty(K, dtype=np.int64)
+    call_ns = np.empty(K, dtype=np.int64)
+    X = np.empty((K, n))
+    optimal = np.empty(K, dtype=bool)
+    sols = [] if keep else None
+    clock = time.perf_counter_ns
+    for k in range(K):
+        buf.update(A[k], b[k], lb[k], ub[k])
+        t0 = clock()
+        sol = backend.solve(pr)
+        t1 = clock()
+        call_ns[k] = t1 - t0
+        solve_ns[k] = sol.solve_ns
+        X[k] = sol.x[:n]
+        optimal[k] = sol.status is Status.OPTIMAL
+        if keep:
+            sols.append((None if sol.y is None else np.array(sol.y),
+                         None if sol.z_box is None else np.array(sol.z_box)))
+    return dict(solve_ns=solve_ns, call_ns=call_ns, x=X, optimal=optimal, sols=sols)
+
+
+def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, record_result):
+    seq = sequences[scenario_name]
+    eps = load_scenario(scenario_name).controller.epsilon
+    backend = make_backend(replay_solver)
+    runs: list[dict] = []
+
+    def one_round():
+        runs.append(replay(backend, seq, eps, keep=not runs))
+
+    benchmark.pedantic(one_round, rounds=bench_cfg.replay_rounds, iterations=1, warmup_rounds=0)
+    first = runs[0]
+    solve = np.concatenate([r["solve_ns"][1:] for r in runs])
+    call = np.concatenate([r["call_ns"][1:] for r in runs])
+    ref_ok = seq["status"] == "optimal"
+    both = ref_ok & first["optimal"]
+    err = np.abs(first["x"] - seq["x"]).max(axis=1)
+    max_err = float(err[both].max()) if both.any() else float("nan")
+    wrong = int((err[both] > 1e-6).sum())
+    kkt = None
+    if replay_solver == "reference":
+        from forceqp.solvers.reference import kkt_certificate
+        import qpsolvers
+
+        kkt = 0.0
+        for k in np.flatnonzero(first["optimal"]):
+            pr = qpsolvers.Problem(seq["P"][k], seq["q"][k], None, None, seq["A"][k], seq["b"][k],
+                                   seq["lb"][k], seq["ub"][k])
+            y, z = first["sols"][k]
+            kkt = max(kkt, kkt_certificate(pr, first["x"][k], y, z)["max"])
+        # the reference reproduces its own recording and certifies every optimal step
+        assert kkt <= 1e-10
+        assert np.array_equal(first["optimal"], ref_ok)
+        # same problems, same warm-start history: the recording is reproduced on every step
+        # (on the non-optimal ones x is the least-squares compromise, as recorded)
+        assert float(err.max()) <= 1e-9
+    stats = dict(
+        solve_med_us=float(np.median(solve)) / 1e3, solve_p99_us=float(np.percentile(solve, 99)) / 1e3,
+        call_med_us=float(np.median(call)) / 1e3, call_p99_us=float(np.percentile(call, 99)) / 1e3,
+        steps=int(seq["A"].shape[0]), rounds=len(runs),
+        non_optimal=int((~first["optimal"]).sum()), ref_non_optimal=int((~ref_ok).sum()),
+        wrong_gt_1e6=wrong, max_err=max_err, kkt_max=kkt,
+    )
+    benchmark.extra_info.update(stats)
+    record_result("solvers", solver=replay_solver, scenario=scenario_name, solve_ns=solve, call_ns=call,
+                  n=len(solve), non_optimal=stats["non_optimal"], wrong=wrong, max_err=max_err, kkt_max=kkt)
+    # every backend returns a finite velocity on every step
+    assert np.isfinite(first["x"]).all()
