@@ -80,3 +80,26 @@ def test_trace_columns_and_causality(circle_10s):
     assert circle_10s["force_true_n"].iloc[0] == 0.0  # starts 16 mm above the plane
     assert set(circle_10s["status"].unique()) <= {"optimal", "infeasible", "inaccurate",
                                                    "iteration_limit", "error"}
+
+
+def test_tilted_plane_circle():
+    """A plane tilted by 0.2 rad about x: contact along its normal, tracking in its plane."""
+    import dataclasses
+
+    from forceqp.scenario import PathSpec, SurfaceSpec
+
+    base = load_scenario("circle")
+    phi = 0.2
+    n = np.array([0.0, np.sin(phi), np.cos(phi)])
+    p0 = np.array([-0.1, -0.6, 0.094])
+    surface = SurfaceSpec(p0, n, 5000.0, 20.0, 5000.0, 20.0)
+    v = np.array([0.0, -np.cos(phi), np.sin(phi)])  # in the plane, ⟂ u
+    path = PathSpec("circle", {"center": p0, "radius": 0.05, "omega": 0.5,
+                               "u": np.array([1.0, 0, 0]), "v": v})
+    sc = dataclasses.replace(base, surface=surface, path=path, duration=4.0)
+    trace = forceqp.simulate(sc, solver="reference")
+    steady = trace["t"].to_numpy() >= 2.0
+    assert tangential_error(trace, sc)[steady].max() < 1e-3
+    ferr = np.abs(trace["force_true_n"] - trace["force_d_n"]).to_numpy()[steady]
+    assert ferr.max() < 3.0 and trace["force_true_n"].to_numpy()[steady].min() > 15.0
+    assert_no_limit_violation(trace)
