@@ -442,7 +442,7 @@ def _converge(P, q, A, b, lb, ub, x, lam, max_sub, dtau, precond, tol, check_eve
                     s += A[k, i] * dinv[i] * A[l, i]
                 K[k, l] = s
             tr += K[k, k]
-        reg = 1e-12 * (tr / m) + 1e-300
+        reg = 1e-12 * max(tr / m, 1.0)  # M = (K + δI)⁻¹ ≼ K⁻¹: δ only slows, never destabilises
         ok = False
         for _ in range(20):
             for k in range(m):
@@ -845,8 +845,8 @@ class RNNConvergedBackend(_NetworkBase):
         except Exception as exc:  # noqa: BLE001
             return self._error(f"rnn-converged kernel failed: {exc}", self._n)
         if code in _MESSAGES:
-            x[:] = 0.0
-            lam[:] = 0.0
+            if code == _BAD_STATE:
+                self.reset()
             return self._error(_MESSAGES[code], self._n, solve_ns)
         out = self._out
         status = {_CONVERGED: Status.OPTIMAL, _ITER_LIMIT: Status.ITERATION_LIMIT,
