@@ -39,7 +39,10 @@ frozen π, and φ(z) = (1 − e^{−z})/z (φ(0) = 1):
   x ← π_½ + (x − π_½)e^{−r},  λ ← λ + r·φ(leak·r)(A x̄(π_½, r) − b − leak·λ). Second order, two
   projections per sub-step. At h = ε/40 it is ~20× closer to the exact flow than ``expeuler``:
   on a 2000-step slowly varying sequence (|ω| ≤ 0.6 rad/s) halving h changes the outputs by
-  ≈ 1e-7 rad/s, against ≈ 3e-6 for ``expeuler`` (which needs h ≈ ε/200 for 1e-6).
+  ≈ 1e-7 rad/s (5e-7 with active bounds), against ≈ 2e-6 (2e-5) for ``expeuler``. In closed loop
+  (fixed-point-pjmi-neg, 2 s, contact at full joint speed) 20 vs 40 sub-steps differ by 1e-4 rad/s
+  (force 3 mN) with ``expmid`` and by 2.5e-2 rad/s (0.6 N) with ``expeuler``: the non-smooth events
+  (bounds switching, impact) dominate there.
 - ``expeuler``: exponential Euler, π frozen at the sub-step's start:
   x ← π + (x − π)e^{−r},  λ ← λ + r·φ(leak·r)(A x̄(π(λ), r) − b − leak·λ) — with leak = 0 this
   integrates λ exactly along the frozen-π path. First order.
@@ -49,9 +52,9 @@ frozen π, and φ(z) = (1 − e^{−z})/z (φ(0) = 1):
 Every integrator has the QP optimum as an exact fixed point (x = π, Ax = b make every update
 vanish), so sub-stepping changes the transient, never the converged answer.
 
-Box: after every sub-step x is clipped to [min(x_old, lb), max(x_old, ub)]. For ``expmid``,
-``expeuler`` (and ``euler`` with h ≤ ε) the update is a convex combination of x_old and a point of
-the box, so the clip only removes rounding: x, once in the box, stays in it exactly. A state outside the box
+Box: after every sub-step x is clipped to [min(x_old, lb), max(x_old, ub)]. For ``expmid`` and
+``expeuler`` (and ``euler``, ``rk4`` with h ≤ ε, where their weights are non-negative) the update
+is a convex combination of x_old and points of the box, so the clip only removes rounding: x, once in the box, stays in it exactly. A state outside the box
 (when the box moves or shrinks between steps: the escape-velocity box depends on θ) is never
 pushed further out, but it is *not* forced in — it relaxes towards the box with e^{−t/ε}, as the
 continuous network does. ``project_state = true`` clips the carried state into the new box at
@@ -66,10 +69,13 @@ chapter's network is shown as it is:
 
 - ``lambda_leak`` = ℓ > 0: ε λ̇ = Ax − b − ℓλ. The fixed point becomes the KKT point of
   min xᵀDx + qᵀx + ‖Ax − b‖²/ℓ over the box — the relaxed problem of :mod:`forceqp.problem` with
-  ρ = 1/ℓ — so λ stays bounded (‖λ‖ ≤ max residual/ℓ) at the price of an equality error ℓ·λ on
-  feasible steps too.
+  ρ = 1/ℓ — so λ stays bounded (‖λ‖∞ ≤ max_{x∈Ω}‖Ax − b‖∞/ℓ, and it settles within ~5ε/ℓ) at
+  the price of an equality error ℓ·λ on feasible steps too.
 - ``lambda_clamp`` = c > 0: after each sub-step λ is clipped to [−c, c] per entry (0 or inf: off).
   Feasible steps whose optimal |λ| < c are unaffected.
+
+On an LP-certified infeasible 6-row problem held for 2 s: without remedy ‖λ‖∞ = 8.0e3 at 1 s and
+1.6e4 at 2 s (linear growth); with ℓ = 0.05 it settles at 318; with c = 20 it stays at 20.
 
 ``rnn-converged`` (:class:`RNNConvergedBackend`, ``is_qp_solver = True``): the limit of the
 network, integrated each step until the KKT residual max(‖Ax − b‖∞, box violation,
@@ -84,7 +90,12 @@ Sub-step: x ← π + (x − π)e^{−Δτ}, then λ ← λ + Δτ·M(Ax − b) w
 sub-steps it also tests the Farkas certificate of infeasibility d = −M(Ax − b):
 dᵀb − max_{x∈Ω} dᵀAx > 1e-9‖d‖₂(1 + ‖b‖∞) proves b ∉ A(Ω) (status ``infeasible``). The state is
 warm-started from the previous step (``warm_start``), clipped into the new box; after a step
-that did not converge λ is reset to 0 so wind-up does not carry over.
+that did not converge λ is reset to 0 so wind-up does not carry over. Convergence is linear and
+fast when the optimum is non-degenerate (≈ 50 sub-steps from a cold start on random iiwa
+problems); where strict complementarity fails or the free columns of A lose rank (6-row task
+with bounds active) it is slow: 8 of 300 random ``active`` problems hit 20000 sub-steps
+(``iteration_limit``; the loop then falls back). The relaxed variant with large ρ is slow in the
+same way when bounds are active (its slack mode has σ² ~ 1/ρ).
 """
 
 from __future__ import annotations
