@@ -472,16 +472,14 @@ def _eq_res(A, b, x):
 
 
 @numba.njit(cache=True)
-def _lexls(d, q, A, b, lb, ub, lam, x, u, maxit):
-    """Least-squares compromise: stage 1 (:func:`_bvls`), then stage 2 by :func:`_dual_newton`.
+def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit):
+    """Stage 2 of the compromise: the QP with b replaced by A x₁ (feasible by construction).
 
-    λ (in/out) is the stage-2 multiplier. Returns (code of stage 2, iterations, stage-1
-    residual ‖A x₁ − b‖∞, stage-1 success flag).
+    Plain Newton from λ = 0, then (b₂ = A x₁ lies on the boundary of A·box, where the plain
+    Newton matrix is singular at the solution) the proximal-point variant. λ, x, u out.
+    Returns (code, iterations); on failure x = x₁.
     """
     m, n = A.shape
-    x1 = np.empty(n)
-    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50)
-    r1 = _eq_res(A, b, x1)
     b2 = np.empty(m)
     bn = 0.0
     for k in range(m):
@@ -493,56 +491,158 @@ def _lexls(d, q, A, b, lb, ub, lam, x, u, maxit):
     tol2 = 1e-13 * (1.0 + bn)
     for k in range(m):
         lam[k] = 0.0
-    code, it2 = _dual_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, lam, 0.0)
+    code, it = _dual_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, lam, 0.0)
     if code != _OK:
         for k in range(m):
             lam[k] = 0.0
         code, it3 = _prox_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, 1e-10, 20)
-        it2 += it3
+        it += it3
     if code != _OK:
-        # keep the (feasible) stage-1 minimiser
         for i in range(n):
             x[i] = x1[i]
+    return code, it
+
+
+@numba.njit(cache=True)
+def _lexls(d, q, A, b, lb, ub, lam, x, u, maxit):
+    """Least-squares compromise: stage 1 (:func:`_bvls`), then :func:`_stage2`.
+
+    λ (in/out) is the stage-2 multiplier. Returns (code of stage 2, iterations, stage-1
+    residual ‖A x₁ − b‖∞, stage-1 success flag).
+    """
+    m, n = A.shape
+    x1 = np.empty(n)
+    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50)
+    r1 = _eq_res(A, b, x1)
+    code, it2 = _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit)
     return code, max(it1, 0) + it2, r1, it1 >= 0
 
 
 @numba.njit(cache=True)
-def _solve(P, q, A, b, lb, ub, lam, maxit, tol_rel, warm):
-    """Full backend step: Newton from λ (warm) or 0; the compromise when it fails.
+def _cert_d(d, q, A, b, lb, ub, x, y, z):
+    """max of the :func:`kkt_certificate` entries for P = diag(d) (compiled)."""
+    m, n = A.shape
+    worst = 0.0
+    for i in range(n):
+        acc = d[i] * x[i] + q[i] + z[i]
+        for k in range(m):
+            acc += A[k, i] * y[k]
+        worst = max(worst, abs(acc))
+        worst = max(worst, lb[i] - x[i], x[i] - ub[i])
+        zi = z[i]
+        if zi > 0.0:
+            if ub[i] == np.inf:
+                worst = max(worst, zi)
+            else:
+                worst = max(worst, zi * min(1.0, abs(ub[i] - x[i])))
+        elif zi < 0.0:
+            if lb[i] == -np.inf:
+                worst = max(worst, -zi)
+            else:
+                worst = max(worst, -zi * min(1.0, abs(x[i] - lb[i])))
+    return max(worst, _eq_res(A, b, x))
 
-    Returns (code, iterations, x, y, z, r1, used_fallback) with code 0 = Newton converged,
-    1 = fallback (status to be decided by the caller from r1), 2 = fallback stage 2 failed.
+
+@numba.njit(cache=True)
+def _floor(d, q, A, x, y):
+    """Rounding floor of the stationarity residual: 64 ε · maxᵢ(|d_i x_i| + |q_i| + Σ_k |A_ki y_k|)."""
+    m, n = A.shape
+    sc = 0.0
+    for i in range(n):
+        acc = abs(d[i] * x[i]) + abs(q[i])
+        for k in range(m):
+            acc += abs(A[k, i] * y[k])
+        sc = max(sc, acc)
+    return 64.0 * 2.220446049250313e-16 * sc
+
+
+# status codes of _solve
+_ST_OPTIMAL = 0
+_ST_INFEASIBLE = 1
+_ST_INACCURATE = 2
+
+
+@numba.njit(cache=True)
+def _solve(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_tol):
+    """One backend step. Writes [x, y, z_box] into ``out`` (length 2n + m); λ in/out.
+
+    1. Newton from the previous λ (``warm``) or 0; done when the certificate holds.
+    2. Otherwise stage 1 of the compromise decides: ‖A x₁ − b‖∞ > feas_tol → infeasible,
+       return the compromise (stage 2 from x₁).
+    3. Feasible: Newton from λ = 0 (if 1. was warm), then the proximal variant from 0;
+       last resort stage 2 on A x₁ (status optimal only if the certificate holds).
+
+    Returns (status, iterations, r1, cert, fallback): status 0 optimal, 1 infeasible,
+    2 inaccurate, < 0 bad input (−code of :func:`_check`).
     """
     m, n = A.shape
-    d = np.empty(n)
     bad = _check(P, q, A, b, lb, ub)
     if bad != 0:
-        return -bad, 0, np.zeros(n), np.zeros(m), np.zeros(n), 0.0, 0.0
+        for i in range(out.shape[0]):
+            out[i] = 0.0
+        return -bad, 0, 0.0, 0.0, False
+    x = out[:n]
+    y = out[n:n + m]
+    z = out[n + m:]
+    d = np.empty(n)
+    u = np.empty(n)
     _diag(P, d)
     bn = 0.0
     for k in range(m):
         bn = max(bn, abs(b[k]))
     tol = tol_rel * (1.0 + bn)
-    x = np.empty(n)
-    u = np.empty(n)
     if not warm:
         for k in range(m):
             lam[k] = 0.0
     code, it = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0)
+    status = _ST_INACCURATE
     r1 = 0.0
-    fb = 0
-    if code != _OK:
-        fb = 1
-        code2, it2, r1, ok1 = _lexls(d, q, A, b, lb, ub, lam, x, u, maxit)
-        it += it2
-        if code2 != _OK or not ok1:
-            fb = 2
-    y = lam.copy()
-    z = np.empty(n)
+    fallback = False
+    if code == _OK:
+        for k in range(m):
+            y[k] = lam[k]
+        for i in range(n):
+            z[i] = d[i] * (u[i] - x[i])
+        cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
+        if cert <= cert_tol + _floor(d, q, A, x, y):
+            return _ST_OPTIMAL, it, r1, cert, fallback
+    fallback = True
+    x1 = np.empty(n)
+    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50)
+    it += max(it1, 0)
+    r1 = _eq_res(A, b, x1)
+    if r1 <= feas_tol or it1 < 0:
+        # feasible (or undecided): retry cold, then the proximal variant
+        for attempt in range(2):
+            if attempt == 0 and not warm:
+                continue
+            for k in range(m):
+                lam[k] = 0.0
+            if attempt == 0:
+                code, it2 = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0)
+            else:
+                code, it2 = _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, 1e-10, 20)
+            it += it2
+            if code == _OK:
+                for k in range(m):
+                    y[k] = lam[k]
+                for i in range(n):
+                    z[i] = d[i] * (u[i] - x[i])
+                cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
+                if cert <= cert_tol + _floor(d, q, A, x, y):
+                    return _ST_OPTIMAL, it, r1, cert, fallback
+    code, it2 = _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit)
+    it += it2
+    for k in range(m):
+        y[k] = lam[k]
     for i in range(n):
         z[i] = d[i] * (u[i] - x[i])
-    cert = _cert_max(P, q, A, b, lb, ub, x, y, z)
-    return fb, it, x, y, z, r1, cert
+    cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
+    if r1 > feas_tol and it1 >= 0:
+        status = _ST_INFEASIBLE
+    elif cert <= cert_tol + _floor(d, q, A, x, y):
+        status = _ST_OPTIMAL
+    return status, it, r1, cert, fallback
 
 
 # ---------------------------------------------------------------------------------------
@@ -671,7 +771,7 @@ def least_squares_in_box(problem: qpsolvers.Problem) -> StepSolution:
     res = float(np.max(np.abs(A @ x - b))) if m else 0.0
     # stationarity, sign and complementarity of stage 2 hold by construction up to the
     # rounding of u(λ), i.e. ≈ ε·‖Aᵀy‖: report the certificate and that scale
-    kkt = float(_cert_max(P, q, A, A @ x, lb, ub, x, lam, z))
+    kkt = float(_cert_d(d, q, A, A @ x, lb, ub, x, lam, z))
     scale = float(1.0 + np.max(np.abs(A.T @ lam), initial=0.0))
     return StepSolution(x=x, status=status, iterations=int(it), y=lam, z_box=z, solve_ns=ns,
                         info={"stage1_residual": float(r1), "residual": res, "kkt": kkt,
@@ -743,31 +843,30 @@ class ReferenceBackend(Backend):
         elif self._lam is None:
             self._lam = np.zeros(A.shape[0])
         t1 = time.perf_counter_ns()
+        m, n = A.shape[0], A.shape[1]
+        out = np.empty(2 * n + m)
         try:
-            fb, it, x, y, z, r1, cert = _solve(P, q, A, b, lb, ub, self._lam, self._maxit, self._tol, self._warm)
+            st, it, r1, cert, fb = _solve(P, q, A, b, lb, ub, self._lam, out, self._maxit, self._tol,
+                                          self._warm, self._cert_tol, self._feas_tol)
         except Exception as exc:  # pragma: no cover - numba errors on unexpected input
             self._lam = None
             self._key = None
-            return _error(np.shape(P)[0], 0, f"reference core failed: {exc}", t0)
-        if fb < 0:
-            self._key = None
-            return _error(x.shape[0], y.shape[0], _CHECK_MESSAGES[-fb], t0)
-        if fb == 0 and cert <= self._cert_tol:
-            ns = time.perf_counter_ns() - t1
-            return StepSolution(x=x, status=Status.OPTIMAL, iterations=it, y=y, z_box=z,
-                                solve_ns=ns, setup_ns=setup, info={"fallback": False, "kkt": cert})
-        if not np.all(np.isfinite(self._lam)):
-            self._lam[:] = 0.0
-        if fb <= 1 and cert <= self._cert_tol:
-            status = Status.OPTIMAL
-        elif fb >= 1 and r1 > self._feas_tol:
-            status = Status.INFEASIBLE
-        else:
-            status = Status.INACCURATE
+            return _error(n, m, f"reference core failed: {exc}", t0)
         ns = time.perf_counter_ns() - t1
-        return StepSolution(x=x, status=status, iterations=it, y=y, z_box=z, solve_ns=ns,
-                            setup_ns=setup,
-                            info={"fallback": fb > 0, "stage1_residual": r1, "kkt": cert})
+        if st < 0:
+            self._key = None
+            return _error(n, m, _CHECK_MESSAGES[-st], t0)
+        if fb and not np.all(np.isfinite(self._lam)):
+            self._lam[:] = 0.0
+        info = {"fallback": fb, "kkt": cert}
+        if fb:
+            info["stage1_residual"] = r1
+        return StepSolution(x=out[:n], status=_STATUS[st], iterations=it, y=out[n:n + m],
+                            z_box=out[n + m:], solve_ns=ns, setup_ns=setup, info=info)
+
+
+_STATUS = {_ST_OPTIMAL: Status.OPTIMAL, _ST_INFEASIBLE: Status.INFEASIBLE,
+           _ST_INACCURATE: Status.INACCURATE}
 
 
 def _fast_ok(P, q, A, b, lb, ub) -> bool:
@@ -778,31 +877,3 @@ def _fast_ok(P, q, A, b, lb, ub) -> bool:
     n = P.shape[0]
     return (P.ndim == 2 and A.ndim == 2 and q.ndim == 1 and b.ndim == 1 and A.shape[1] == n
             and lb.shape == (n,) and ub.shape == (n,) and q.shape == (n,) and b.shape == (A.shape[0],))
-
-
-@numba.njit(cache=True)
-def _cert_max(P, q, A, b, lb, ub, x, y, z):
-    """max of the :func:`kkt_certificate` entries (compiled, for the backend's own verdict)."""
-    m, n = A.shape
-    worst = 0.0
-    for i in range(n):
-        acc = q[i] + z[i]
-        for j in range(n):
-            acc += P[i, j] * x[j]
-        for k in range(m):
-            acc += A[k, i] * y[k]
-        worst = max(worst, abs(acc))
-        worst = max(worst, lb[i] - x[i], x[i] - ub[i])
-        zi = z[i]
-        if zi > 0.0:
-            if ub[i] == np.inf:
-                worst = max(worst, zi)
-            else:
-                worst = max(worst, zi * min(1.0, abs(ub[i] - x[i])))
-        elif zi < 0.0:
-            if lb[i] == -np.inf:
-                worst = max(worst, -zi)
-            else:
-                worst = max(worst, -zi * min(1.0, abs(x[i] - lb[i])))
-    worst = max(worst, _eq_res(A, b, x))
-    return worst
