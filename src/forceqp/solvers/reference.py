@@ -812,6 +812,7 @@ class ReferenceBackend(Backend):
         self._maxit = int(self.settings["max_iter"])
         self._warm = bool(self.settings["warm_start"])
         self._key: tuple | None = None
+        self._core = None
 
     def reset(self) -> None:
         """Forget the warm-start multiplier."""
@@ -839,20 +840,31 @@ class ReferenceBackend(Backend):
                                         problem.lb, problem.ub) else None
             if self._lam is None or self._lam.shape[0] != A.shape[0]:
                 self._lam = np.zeros(A.shape[0])
+            self._core = None  # set after this step's (dispatched) call
+            setup_pending = True
             setup = time.perf_counter_ns() - t0
-        elif self._lam is None:
-            self._lam = np.zeros(A.shape[0])
-        t1 = time.perf_counter_ns()
+        else:
+            setup_pending = False
+            if self._lam is None:
+                self._lam = np.zeros(A.shape[0])
         m, n = A.shape[0], A.shape[1]
         out = np.empty(2 * n + m)
+        args = (P, q, A, b, lb, ub, self._lam, out, self._maxit, self._tol, self._warm,
+                self._cert_tol, self._feas_tol)
+        core = self._core if self._key is not None else None
+        t1 = time.perf_counter_ns()
         try:
-            st, it, r1, cert, fb = _solve(P, q, A, b, lb, ub, self._lam, out, self._maxit, self._tol,
-                                          self._warm, self._cert_tol, self._feas_tol)
+            if core is not None:
+                st, it, r1, cert, fb = core(*args)
+            else:
+                st, it, r1, cert, fb = _solve(*args)
         except Exception as exc:  # pragma: no cover - numba errors on unexpected input
             self._lam = None
             self._key = None
             return _error(n, m, f"reference core failed: {exc}", t0)
         ns = time.perf_counter_ns() - t1
+        if setup_pending and self._key is not None:
+            self._core = _entry_point(args)
         if st < 0:
             self._key = None
             return _error(n, m, _CHECK_MESSAGES[-st], t0)
@@ -861,8 +873,19 @@ class ReferenceBackend(Backend):
         info = {"fallback": fb, "kkt": cert}
         if fb:
             info["stage1_residual"] = r1
-        return StepSolution(x=out[:n], status=_STATUS[st], iterations=it, y=out[n:n + m],
-                            z_box=out[n + m:], solve_ns=ns, setup_ns=setup, info=info)
+        # positional: (x, status, iterations, y, z_box, solve_ns, setup_ns, info) — cheaper
+        return StepSolution(out[:n], _STATUS[st], it, out[n:n + m], out[n + m:], ns, setup, info)
+
+
+def _entry_point(args: tuple):
+    """The compiled entry of :func:`_solve` for these argument types (skips numba's dispatch
+    on later steps with the same arrays); None when not found."""
+    try:
+        sig = tuple(numba.typeof(a) for a in args)
+        cres = _solve.overloads.get(sig)
+        return None if cres is None else cres.entry_point
+    except Exception:  # pragma: no cover - numba internals changed
+        return None
 
 
 _STATUS = {_ST_OPTIMAL: Status.OPTIMAL, _ST_INFEASIBLE: Status.INFEASIBLE,
