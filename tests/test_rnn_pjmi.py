@@ -143,7 +143,7 @@ def test_plain_rnn_converges_to_qp_optimum_on_a_held_problem(reference):
         assert sol.status is Status.OPTIMAL
         assert np.max(np.abs(sol.x - ref.x)) < 1e-6
         assert np.max(np.abs(sol.y - ref.y)) < 1e-5 * (1 + np.max(np.abs(ref.y)))
-        assert sol.iterations == 20
+        assert sol.iterations == rnn.substeps == 40
 
 
 def test_rnn_converged_reports_infeasible_and_iteration_limit():
@@ -206,12 +206,12 @@ def test_moving_box_state_relaxes_in_and_project_state_forces_it():
 
 
 def test_substep_convergence_on_slowly_varying_sequences(smooth_seq, active_seq):
-    """Halving h (20 → 40 sub-steps per 1 ms period, h = ε/40 → ε/80) changes the 2000-step
+    """Halving h (40 → 80 sub-steps per 1 ms period, h = ε/80 → ε/160) changes the 2000-step
     output sequence by < 1e-6 rad/s (default integrator, 6-row smooth and 3-row active-bound
     sequences)."""
     for seq, rows in ((smooth_seq, 6), (active_seq, 3)):
         a = np.array([s.x for s in run_sequence(solvers.make("rnn"), seq, rows)])
-        b = np.array([s.x for s in run_sequence(solvers.make("rnn", substeps=40), seq, rows)])
+        b = np.array([s.x for s in run_sequence(solvers.make("rnn", substeps=80), seq, rows)])
         assert np.max(np.abs(a)) > 0.05  # the sequence moves
         assert np.max(np.abs(a - b)) < 1e-6
 
@@ -230,11 +230,11 @@ def test_integrators_agree(active_seq):
 
 def test_bind_loop_sets_dt_epsilon_and_substeps():
     rnn = solvers.make("rnn")
-    assert (rnn.dt, rnn.epsilon, rnn.substeps) == (0.001, 0.002, 20)
+    assert (rnn.dt, rnn.epsilon, rnn.substeps) == (0.001, 0.002, 40)
     rnn.bind_loop(0.0005, 0.002)
-    assert rnn.substeps == 10 and math.isclose(rnn.h_over_eps, 1 / 40)
+    assert rnn.substeps == 20 and math.isclose(rnn.h_over_eps, 1 / 80)
     rnn.bind_loop(0.001, 0.001)
-    assert rnn.substeps == 40
+    assert rnn.substeps == 80
     user = solvers.make("rnn", epsilon=0.004, substeps=7)
     user.bind_loop(0.002, 0.002)
     assert (user.dt, user.epsilon, user.substeps) == (0.002, 0.004, 7)

@@ -28,8 +28,11 @@ Backends
 (x, λ) persist between control steps; each :meth:`~RNNBackend.solve` integrates (*) over one
 control period dt with ``substeps`` sub-steps of h = dt/substeps, with the step's data frozen,
 and returns x at the end of the period (what the robot applies over the next period).
-The default sub-step is h = ε/40 (NOTES.md: known good), i.e. substeps = ⌈40·dt/ε⌉ = 20 at
-dt = 1 ms, ε = 2 ms; halving h changes outputs by < 1e-6 rad/s on slowly varying sequences
+The default sub-step is h = ε/80, i.e. substeps = ⌈80·dt/ε⌉ = 40 at dt = 1 ms, ε = 2 ms —
+half NOTES.md's known-good ε/40, because the closed loop asks for it: on a 10 s ``circle``
+trace, 20 vs 40 sub-steps differ by 1.2e-6 rad in θ, 40 vs 80 by 1.5e-7 rad, 80 vs 160 by
+1.1e-7 rad (tests/test_closed_loop_backends.py asserts < 1e-6 rad for the default vs half its
+sub-step). Halving h changes outputs by < 1e-6 rad/s on slowly varying sequences
 (tests/test_rnn_pjmi.py). Integrators (``integrator`` setting), with r = h/ε, π(λ) = P_Ω(·) of (*),
 x̄(π, r) = π + (x − π)(1 − e^{−r})/r the mean over a sub-step of the exact x(t) relaxing towards a
 frozen π, and φ(z) = (1 − e^{−z})/z (φ(0) = 1):
@@ -111,8 +114,8 @@ from numba import njit
 from ..errors import SettingError
 from .base import Backend, StepSolution, Status
 
-#: Default sub-step as a fraction of ε: h = ε/40 (NOTES.md).
-H_OVER_EPS = 1.0 / 40.0
+#: Default sub-step as a fraction of ε: h = ε/80 (module docstring: closed-loop convergence).
+H_OVER_EPS = 1.0 / 80.0
 
 INTEGRATORS: dict[str, int] = {"expeuler": 0, "euler": 1, "rk4": 2, "expmid": 3}
 
@@ -685,7 +688,7 @@ class RNNBackend(_NetworkBase):
 
     - ``dt`` (s, 0.001), ``epsilon`` (s, 0.002): control period and network time constant ε;
       :meth:`bind_loop` overrides them unless given here.
-    - ``substeps`` (20): sub-steps per period; when not given, ⌈dt/(ε/40)⌉ (h = ε/40).
+    - ``substeps`` (40): sub-steps per period; when not given, ⌈dt/(ε/80)⌉ (h = ε/80).
     - ``integrator`` ("expmid" (default) | "expeuler" | "euler" | "rk4").
     - ``lambda_leak`` (0.0: off), ``lambda_clamp`` (inf: off; 0 also means off).
     - ``project_state`` (false): clip the carried ω into each new box first.
@@ -696,7 +699,7 @@ class RNNBackend(_NetworkBase):
     SETTINGS = {
         "dt": 0.001,
         "epsilon": 0.002,
-        "substeps": 20,
+        "substeps": 40,
         "integrator": "expmid",
         "lambda_leak": 0.0,
         "lambda_clamp": math.inf,
