@@ -178,8 +178,7 @@ class Simulation:
 
         theta = rb.theta0.astype(float).copy()
         omega_prev = np.zeros(n)
-        if hasattr(backend, "set_state"):
-            backend.set_state(omega_prev)
+        backend.set_state(omega_prev)
         kin.update(theta)
         R_d = kin.rotation().copy()
         x_d, xdot_d = np.zeros(3), np.zeros(3)

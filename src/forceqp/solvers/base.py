@@ -137,6 +137,12 @@ class Backend:
     def reset(self) -> None:
         """Forget warm-start or dynamic state (start of a new run)."""
 
+    def set_state(self, omega: np.ndarray) -> None:
+        """Told at the start of a run: the robot's initial joint velocity θ̇0.
+
+        Only backends with dynamic state (the RNN's ω) use it; others ignore it.
+        """
+
 
 def _coerce(solver: str, key: str, value: Any, default: Any) -> Any:
     """Convert a setting value (possibly a CLI string) to the type of its default."""
