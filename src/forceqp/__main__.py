@@ -1,0 +1,7 @@
+"""``python -m forceqp``: the command line (see :mod:`forceqp.cli`)."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

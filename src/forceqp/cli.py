@@ -1,0 +1,280 @@
+"""The ``forceqp`` command line.
+
+    forceqp solvers                      installed backends with versions
+    forceqp scenarios                    shipped scenarios with their descriptions
+    forceqp run SCENARIO --solver NAME [--profile default|high] [--duration S] [--dt S]
+                [--set key=value ...] [--relaxed] [--no-figures] --out DIR
+    forceqp bench [--scenarios ...] [--solvers ...] [--profile ...] [--duration S] [--out DIR]
+                  [--jobs N] [--rerun] [--quiet] [--no-figures]
+    forceqp plot DIR                     redraw the figures of a run or bench folder
+    forceqp sweep ...                    (forceqp.sweep, when installed)
+    forceqp export ...                   (forceqp.export, when installed)
+
+Every :class:`~forceqp.errors.ForceQPError` and every usage error prints one line on stderr
+and exits with status 2; files are written atomically, so nothing half-written is left.
+Imports are lazy: ``run --no-figures`` never imports matplotlib or cvxpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import sys
+from typing import Any, Sequence
+
+PROG = "forceqp"
+
+#: qpsolvers solver name → PyPI package (for ``forceqp solvers``)
+_QPSOLVERS_PYPI = {"clarabel": "clarabel", "daqp": "daqp", "highs": "highspy", "osqp": "osqp",
+                   "piqp": "piqp", "proxqp": "proxsuite", "quadprog": "quadprog", "scs": "scs",
+                   "cvxopt": "cvxopt", "ecos": "ecos", "gurobi": "gurobipy", "mosek": "mosek",
+                   "qpalm": "qpalm", "qpoases": "qpoases", "hpipm": "hpipm", "kvxopt": "kvxopt",
+                   "qpswift": "qpswift", "sip": "sip-python"}
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are one line on stderr, exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {_one_line(message)}\n")
+        sys.exit(2)
+
+
+def _one_line(msg: Any) -> str:
+    return " ".join(str(msg).split())
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected key=value, got {text!r}")
+    return key.strip(), value.strip()
+
+
+# --------------------------------------------------------------------------------------
+# subcommands
+
+
+def _pkg_version(pkg: str | None) -> str:
+    from importlib import metadata
+
+    if pkg is None:
+        from . import __version__
+
+        return f"forceqp {__version__}"
+    try:
+        return f"{pkg} {metadata.version(pkg)}"
+    except metadata.PackageNotFoundError:
+        return f"{pkg} (not installed)"
+
+
+def cmd_solvers(args: argparse.Namespace) -> int:
+    """List the installed backends: name, the package (and version) behind it, kind."""
+    from . import solvers
+
+    table = getattr(solvers, "_BACKENDS", {})
+    rows = []
+    for name in solvers.available():
+        try:
+            cls = solvers.backend_class(name)
+        except Exception:  # a backend module that is not there: not installed
+            continue
+        if name.startswith(solvers.QPSOLVERS_PREFIX):
+            sub = name[len(solvers.QPSOLVERS_PREFIX):]
+            ver = f"{_pkg_version('qpsolvers')}, {_pkg_version(_QPSOLVERS_PYPI.get(sub, sub))}"
+        else:
+            ver = _pkg_version(table.get(name, (None, None, None))[2])
+        kind = "exact QP" if cls.is_qp_solver else "chapter method"
+        rows.append((name, ver, kind))
+    w0 = max((len(r[0]) for r in rows), default=4)
+    w1 = max((len(r[1]) for r in rows), default=7)
+    for r in rows:
+        print(f"{r[0]:<{w0}}  {r[1]:<{w1}}  {r[2]}")
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    """List the shipped scenarios with their descriptions."""
+    from .scenario import shipped_scenarios
+
+    items = shipped_scenarios()
+    w = max((len(n) for n in items), default=4)
+    for name, desc in items.items():
+        print(f"{name:<{w}}  {desc}")
+    return 0
+
+
+def _command_line(argv: Sequence[str]) -> str:
+    return shlex.join([PROG, *argv])
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """One closed-loop run into DIR: trace.csv, summary.csv, meta.json, figures."""
+    from . import bench
+    from . import io as fio
+
+    settings = dict(args.set or [])
+    cell = bench.Cell(args.scenario, args.solver, args.profile, args.duration, args.dt, settings,
+                      bool(args.relaxed))
+    fio.check_writable_target(args.out)
+    started = bench.now_iso()
+    row = bench.run_cell(cell, args.out)
+    from pathlib import Path
+
+    out = Path(args.out)
+    settings_used = fio.read_json(out / "cell.json").get("settings", {})
+    fio.write_json(out / "meta.json", bench.build_meta(args.command_line, started, {cell.label: settings_used}))
+    if not args.no_figures:
+        from . import plots
+
+        plots.plot_dir(out)
+    print(f"{row['scenario']} / {row['solver']} ({row['profile']}): {row['steps']} steps, "
+          f"pos RMSE {row['pos_rmse_m']:.3g} m, force RMSE {row['force_rmse_n']:.3g} N, "
+          f"settle {row['settle_time_s']:.3g} s, violations {row['violation_steps']}, "
+          f"failures {row['failures']}, solve median {row['solve_us_median']:.3g} us -> {out}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """The matrix (forceqp.bench.run_bench)."""
+    from . import bench
+
+    res = bench.run_bench(scenarios=args.scenarios, solver_names=args.solvers, profiles=args.profile,
+                          duration=args.duration, out=args.out, jobs=args.jobs, rerun=args.rerun,
+                          quiet=args.quiet, figures=not args.no_figures, command=args.command_line)
+    if not args.quiet:
+        print(f"{len(res.rows)} cells in {res.out}/summary.csv ({res.ran} run, {res.skipped} reused) "
+              f"in {res.wall_s:.1f} s")
+    for label, msg in res.failed:
+        print(f"{PROG}: cell {label} failed: {_one_line(msg)}", file=sys.stderr)
+    return 1 if res.failed else 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Redraw the figures of a run or bench folder from its saved traces."""
+    from . import plots
+
+    paths = plots.plot_dir(args.dir, jobs=args.jobs)
+    for p in paths:
+        print(p)
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser, with ``sweep`` and ``export`` when their modules exist."""
+    from .solvers.base import PROFILES
+
+    parser = _Parser(prog=PROG, description="The per-step QP of robot force control and a closed-loop "
+                                            "benchmark of its solvers (chapter 3, §3.4).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("solvers", help="installed backends with versions")
+    p.set_defaults(func=cmd_solvers)
+
+    p = sub.add_parser("scenarios", help="shipped scenarios with their descriptions")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("run", help="one closed-loop run: trace.csv, summary.csv, meta.json, figures")
+    p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
+    p.add_argument("--solver", required=True, metavar="NAME", help="backend (see `forceqp solvers`)")
+    p.add_argument("--profile", default="default", choices=PROFILES, help="settings profile (default: default)")
+    p.add_argument("--duration", type=_positive_float, default=None, metavar="S",
+                   help="simulated time (s); default: the scenario's")
+    p.add_argument("--dt", type=_positive_float, default=None, metavar="S",
+                   help="control period (s); default: the scenario's")
+    p.add_argument("--set", type=_key_value, action="append", metavar="KEY=VALUE",
+                   help="backend setting (repeatable), e.g. --set max_iter=4000")
+    p.add_argument("--relaxed", action="store_true", help="solve the relaxed (slack) variant of (3.10)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("bench", help="the matrix scenarios x backends -> summary.csv, traces, figures")
+    p.add_argument("--scenarios", nargs="+", default=None, metavar="SCENARIO",
+                   help="scenarios (default: the five shipped ones)")
+    p.add_argument("--solvers", nargs="+", default=None, metavar="NAME",
+                   help="backends (default: rnn osqp proxqp clarabel pjmi reference)")
+    p.add_argument("--profile", nargs="+", default=["default"], choices=PROFILES,
+                   help="settings profile(s) (default: default)")
+    p.add_argument("--duration", type=_positive_float, default=None, metavar="S",
+                   help="simulated time of every scenario (s); default: each scenario's")
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results/)")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="parallel worker processes (default 1)")
+    p.add_argument("--rerun", action="store_true", help="rerun cells already done")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("plot", help="redraw the figures of a run or bench folder from its traces")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="parallel processes")
+    p.set_defaults(func=cmd_plot)
+
+    for mod in ("sweep", "export"):
+        module = _optional(mod)
+        if module is not None:
+            module.add_parser(sub)
+    return parser
+
+
+def _optional(name: str) -> Any:
+    """``forceqp.<name>`` or None when that module does not exist (other errors propagate)."""
+    import importlib
+
+    full = f"{__package__ or 'forceqp'}.{name}"
+    try:
+        return importlib.import_module(full)
+    except ModuleNotFoundError as exc:
+        if exc.name == full:
+            return None
+        raise
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``forceqp`` console script; returns the exit status."""
+    from .errors import ForceQPError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage errors (status 2) and --help (status 0)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    args.command_line = _command_line(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ForceQPError as exc:
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,320 @@
+"""Summary metrics of one closed-loop run: the columns of ``summary.csv``.
+
+Inputs are the trace (:mod:`forceqp.trace`, one row per control step), a few facts about the
+scenario (:func:`scenario_info`) and, optionally, the per-step accuracy records of
+:class:`forceqp.accuracy.AccuracyObserver`.
+
+Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
+
+* tangential (in-surface) position error  e_k = ‖P_t (x_k − x_d,k)‖₂  (m);
+* segments: the path's target switches, ``Scenario.segment_starts()`` = s_0 = 0 < s_1 < …;
+  the segment of t is the last s_i ≤ t;
+* steady state: t ≥ s_i + settle_time for the segment s_i containing t (the scenario's
+  ``settle_time``, 2 s in the shipped ones) — everything after settle_time from the start and
+  from each target switch;
+* settle_time_s: for each segment reached by the run, the time from its start after which e
+  stays ≤ 5 mm to the end of the segment (0 if it never leaves 5 mm); the maximum over
+  segments; NaN when some segment never enters-and-stays (including a run that ends inside
+  the band's excursion);
+* pos_rmse_m, pos_err_max_m, ori_rmse_rad, force_rmse_n, force_err_max_n: RMSE / max of e,
+  of ``ori_err_rad``, and of F_true − F_d (the true contact force, not the sensor reading)
+  over the steady state (NaN when the run has no steady-state step);
+* constraint metrics over every step: max_angle_violation_rad = max of ``angle_violation``
+  (θ_k outside [θ⁻, θ⁺]), max_velocity_violation_rad_s = max of ``velocity_violation`` (the
+  applied ω_k outside [θ̇⁻, θ̇⁺]), violation_steps = steps where either exceeds
+  :data:`VIOLATION_TOL` = 1e-6;
+* infeasible_steps = steps whose backend status is ``infeasible``; failures = steps whose
+  status is not ``optimal``; fallback_steps = steps where the loop applied its least-squares
+  fallback;
+* eq_residual_* = ‖A ω − b‖∞ of the backend's output (trace column); sol_err_*, obj_gap_*
+  from the accuracy records (NaN without them);
+* solve_us_* from the backend's own solve time; step_us_median over the whole control step
+  (accuracy checks excluded); deadline_misses = steps with step_us > 1000;
+* peak_qdot_norm = max_k ‖ω_k‖₂; kp_hat_final, kd_hat_final = the last step's estimates;
+  lengths_err_final_m = ‖â_final − a_true‖∞.
+
+:func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with :mod:`forceqp.robot`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+#: Band of the settle time on the tangential position error (m).
+SETTLE_BAND_M = 0.005
+#: A joint angle / velocity beyond its bound by more than this counts as a violation step.
+VIOLATION_TOL = 1e-6
+#: Control period budget (µs) at 1 kHz.
+DEADLINE_US = 1000.0
+
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "scenario", "solver", "profile", "task", "dt", "duration", "steps",
+    "pos_rmse_m", "pos_err_max_m", "ori_rmse_rad", "force_rmse_n", "force_err_max_n",
+    "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
+    "violation_steps", "infeasible_steps", "fallback_steps", "failures",
+    "eq_residual_median", "eq_residual_max", "sol_err_median", "sol_err_max", "obj_gap_median",
+    "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
+    "deadline_misses", "peak_qdot_norm", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
+)
+STRING_COLUMNS = ("scenario", "solver", "profile", "task")
+INT_COLUMNS = ("steps", "violation_steps", "infeasible_steps", "fallback_steps", "failures",
+               "deadline_misses")
+#: dtype of every summary column ("str", "int64" or "float64").
+SUMMARY_DTYPES: dict[str, str] = {
+    c: ("str" if c in STRING_COLUMNS else "int64" if c in INT_COLUMNS else "float64")
+    for c in SUMMARY_COLUMNS
+}
+
+_THETA = [f"theta_{i}" for i in range(1, 8)]
+_DTHETA = [f"dtheta_{i}" for i in range(1, 8)]
+_AHAT = [f"a_hat_{i}" for i in range(1, 5)]
+
+
+def scenario_info(scenario: Any) -> dict[str, Any]:
+    """The facts about a :class:`~forceqp.scenario.Scenario` the metrics and figures need
+    (plain lists, JSON-serialisable, stored with each run so figures redraw without it)."""
+    rb, sf = scenario.robot, scenario.surface
+    return {
+        "name": scenario.name,
+        "source": scenario.source,
+        "description": scenario.description,
+        "task": scenario.task,
+        "duration": float(scenario.duration),
+        "dt": float(scenario.dt),
+        "settle_time": float(scenario.settle_time),
+        "segment_starts": [float(s) for s in scenario.segment_starts()],
+        "normal": [float(v) for v in sf.normal],
+        "theta_min": [float(v) for v in rb.theta_min],
+        "theta_max": [float(v) for v in rb.theta_max],
+        "dtheta_min": [float(v) for v in rb.dtheta_min],
+        "dtheta_max": [float(v) for v in rb.dtheta_max],
+        "lengths": [float(v) for v in rb.lengths],
+        "lengths_estimate": [float(v) for v in rb.lengths_estimate],
+        "stiffness": float(sf.stiffness),
+        "damping": float(sf.damping),
+    }
+
+
+def tangential_error(trace: Any, normal: Sequence[float]) -> np.ndarray:
+    """e_k = ‖(I − n nᵀ)(x_k − x_d,k)‖₂ per step (m), n normalised here."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    e = np.column_stack([np.asarray(trace[c], float) - np.asarray(trace[c + "_d"], float)
+                         for c in ("x", "y", "z")])
+    et = e - np.outer(e @ n, n)
+    return np.sqrt(np.einsum("ij,ij->i", et, et))
+
+
+def segment_index(t: np.ndarray, segment_starts: Sequence[float]) -> np.ndarray:
+    """Index of the segment containing each t (the last start ≤ t; 0 before the first)."""
+    starts = np.asarray(segment_starts, float)
+    idx = np.searchsorted(starts, np.asarray(t, float) + 1e-12, side="right") - 1
+    return np.clip(idx, 0, len(starts) - 1)
+
+
+def steady_state_mask(t: np.ndarray, segment_starts: Sequence[float], settle_time: float) -> np.ndarray:
+    """True where t ≥ (start of t's segment) + settle_time (tolerance 1e-9 s on the edge)."""
+    t = np.asarray(t, float)
+    starts = np.asarray(segment_starts, float)
+    seg = segment_index(t, starts)
+    return t >= starts[seg] + settle_time - 1e-9
+
+
+def settle_time(t: np.ndarray, err: np.ndarray, segment_starts: Sequence[float],
+                band: float = SETTLE_BAND_M) -> float:
+    """Longest time any segment needs to enter and stay within ``band`` (see module doc).
+
+    Segments that start after the last sample are ignored. For a segment whose samples are
+    t_a … t_b: 0 if every err ≤ band; else, with j the last sample above the band, t_{j+1} −
+    start if j < b, NaN if j = b (never settled). The result is the max over segments,
+    NaN if any is NaN (or if there are no samples).
+    """
+    t = np.asarray(t, float)
+    err = np.asarray(err, float)
+    if t.size == 0:
+        return math.nan
+    starts = np.asarray(segment_starts, float)
+    seg = segment_index(t, starts)
+    worst = 0.0
+    for i, s in enumerate(starts):
+        idx = np.nonzero(seg == i)[0]
+        if idx.size == 0:
+            continue
+        bad = np.nonzero(~(err[idx] <= band))[0]  # NaN counts as outside
+        if bad.size == 0:
+            continue
+        j = bad[-1]
+        if j == idx.size - 1:
+            return math.nan
+        worst = max(worst, float(t[idx[j + 1]] - s))
+    return worst
+
+
+def _rms(v: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(v * v))) if v.size else math.nan
+
+
+def _max(v: np.ndarray) -> float:
+    return float(np.max(v)) if v.size else math.nan
+
+
+def _median(v: np.ndarray) -> float:
+    v = np.asarray(v, float)
+    v = v[~np.isnan(v)]
+    return float(np.median(v)) if v.size else math.nan
+
+
+def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
+              accuracy: Mapping[str, np.ndarray] | None = None,
+              setup_us: float | None = None) -> dict[str, Any]:
+    """One summary.csv row (a dict with exactly :data:`SUMMARY_COLUMNS`) for a run.
+
+    Args:
+        trace: the trace DataFrame (or a mapping of its columns).
+        info: :func:`scenario_info` of the scenario run.
+        solver, profile: the backend's name and settings profile.
+        accuracy: ``{"sol_err": array, "obj_gap": array}`` per step (None → NaN columns).
+        setup_us: backend setup time; default ``trace.attrs["setup_us"]`` or NaN.
+    """
+    t = np.asarray(trace["t"], float)
+    steps = int(t.size)
+    e_t = tangential_error(trace, info["normal"])
+    ss = steady_state_mask(t, info["segment_starts"], info["settle_time"])
+    ori = np.asarray(trace["ori_err_rad"], float)
+    ferr = np.abs(np.asarray(trace["force_true_n"], float) - np.asarray(trace["force_d_n"], float))
+    status = np.asarray(trace["status"]).astype(str)
+    angle_v = np.asarray(trace["angle_violation"], float)
+    vel_v = np.asarray(trace["velocity_violation"], float)
+    omega = np.column_stack([np.asarray(trace[c], float) for c in _DTHETA]) if steps else np.zeros((0, 7))
+    solve_us = np.asarray(trace["solve_us"], float)
+    step_us = np.asarray(trace["step_us"], float)
+    eq = np.asarray(trace["eq_residual"], float)
+    if setup_us is None:
+        attrs = getattr(trace, "attrs", {}) or {}
+        setup_us = float(attrs.get("setup_us", math.nan))
+    if accuracy is not None:
+        sol_err = np.asarray(accuracy["sol_err"], float)[:steps]
+        obj_gap = np.asarray(accuracy["obj_gap"], float)[:steps]
+    else:
+        sol_err = obj_gap = np.full(steps, np.nan)
+    if steps:
+        last = {c: float(np.asarray(trace[c], float)[-1]) for c in ("kp_hat", "kd_hat", *_AHAT)}
+        a_hat = np.array([last[c] for c in _AHAT])
+        lengths_err = float(np.max(np.abs(a_hat - np.asarray(info["lengths"], float))))
+    else:
+        last = {"kp_hat": math.nan, "kd_hat": math.nan}
+        lengths_err = math.nan
+    row: dict[str, Any] = {
+        "scenario": str(info["name"]),
+        "solver": str(solver),
+        "profile": str(profile),
+        "task": str(info["task"]),
+        "dt": float(info["dt"]),
+        "duration": float(info["duration"]),
+        "steps": steps,
+        "pos_rmse_m": _rms(e_t[ss]),
+        "pos_err_max_m": _max(e_t[ss]),
+        "ori_rmse_rad": _rms(ori[ss]),
+        "force_rmse_n": _rms(ferr[ss]),
+        "force_err_max_n": _max(ferr[ss]),
+        "settle_time_s": settle_time(t, e_t, info["segment_starts"]),
+        "max_angle_violation_rad": _max(angle_v),
+        "max_velocity_violation_rad_s": _max(vel_v),
+        "violation_steps": int(np.count_nonzero((angle_v > VIOLATION_TOL) | (vel_v > VIOLATION_TOL))),
+        "infeasible_steps": int(np.count_nonzero(status == "infeasible")),
+        "fallback_steps": int(np.count_nonzero(np.asarray(trace["fallback"]) != 0)),
+        "failures": int(np.count_nonzero(status != "optimal")),
+        "eq_residual_median": _median(eq),
+        "eq_residual_max": _max(eq),
+        "sol_err_median": _median(sol_err),
+        "sol_err_max": _max(sol_err[~np.isnan(sol_err)]),
+        "obj_gap_median": _median(obj_gap),
+        "solve_us_median": _median(solve_us),
+        "solve_us_p99": float(np.percentile(solve_us, 99)) if steps else math.nan,
+        "solve_us_max": _max(solve_us),
+        "setup_us": float(setup_us),
+        "step_us_median": _median(step_us),
+        "deadline_misses": int(np.count_nonzero(step_us > DEADLINE_US)),
+        "peak_qdot_norm": float(np.max(np.linalg.norm(omega, axis=1))) if steps else math.nan,
+        "kp_hat_final": last["kp_hat"],
+        "kd_hat_final": last["kd_hat"],
+        "lengths_err_final_m": lengths_err,
+    }
+    assert tuple(row) == SUMMARY_COLUMNS
+    return row
+
+
+def summary_frame(rows: Sequence[Mapping[str, Any]]):
+    """A DataFrame of summary rows with exactly :data:`SUMMARY_COLUMNS` and their dtypes."""
+    import pandas as pd
+
+    df = pd.DataFrame(list(rows), columns=list(SUMMARY_COLUMNS))
+    return coerce_summary(df)
+
+
+def coerce_summary(df):
+    """Cast a summary DataFrame's columns to :data:`SUMMARY_DTYPES` (strings as object)."""
+    for c, d in SUMMARY_DTYPES.items():
+        if d == "str":
+            df[c] = df[c].astype(str)
+        else:
+            df[c] = df[c].astype(d)
+    return df
+
+
+def read_summary(path: Any):
+    """Read a summary.csv with the right dtypes (strings kept as strings, 'nan' as NaN)."""
+    import pandas as pd
+
+    df = pd.read_csv(path, dtype={c: str for c in STRING_COLUMNS}, keep_default_na=False,
+                     na_values={c: ["nan", "NaN", ""] for c in SUMMARY_COLUMNS if c not in STRING_COLUMNS})
+    return coerce_summary(df)
+
+
+def regressor_error(trace: Any, lengths: Sequence[float]) -> np.ndarray:
+    """‖Y(θ_k, ω_{k−1}) â_k − ẋ_k‖² per step (m²/s²), the quantity of Fig. 3.5g / 3.9g.
+
+    Recomputed with :mod:`forceqp.robot` from the trace's θ_k, ω_{k−1} (ω_{−1} = 0, the
+    loop's convention: the velocity sensed at step k is the one held over the previous
+    period) and â_k (the estimate after step k's update): since ẋ_k = J(θ_k, a) ω_{k−1} =
+    Y(θ_k, ω_{k−1}) a exactly (position linear in the lengths, eq. 3.3),
+    Y â_k − ẋ_k = Y(θ_k, ω_{k−1})(â_k − a). Not a finite difference of x.
+    """
+    from .robot import IiwaKinematics
+
+    theta = np.column_stack([np.asarray(trace[c], float) for c in _THETA])
+    omega = np.column_stack([np.asarray(trace[c], float) for c in _DTHETA])
+    a_hat = np.column_stack([np.asarray(trace[c], float) for c in _AHAT])
+    a = np.asarray(lengths, float)
+    kin = IiwaKinematics()
+    out = np.empty(theta.shape[0])
+    prev = np.zeros(7)
+    for k in range(theta.shape[0]):
+        if not np.isfinite(theta[k]).all():
+            out[k:] = np.nan
+            break
+        kin.update(theta[k])
+        r = kin.regressor(prev) @ (a_hat[k] - a)
+        out[k] = float(r @ r)
+        prev = omega[k]
+    return out
+
+
+def limit_excursions(trace: Any, lower: Sequence[float], upper: Sequence[float],
+                     prefix: str = "theta_", tol: float = VIOLATION_TOL) -> list[dict[str, Any]]:
+    """Per joint that leaves [lower, upper] by more than ``tol``: its number (1-based), the
+    largest excess, and the first and last time it is outside (for the chapter's claims)."""
+    t = np.asarray(trace["t"], float)
+    out = []
+    for i in range(7):
+        v = np.asarray(trace[f"{prefix}{i + 1}"], float)
+        excess = np.maximum(lower[i] - v, v - upper[i])
+        bad = np.nonzero(excess > tol)[0]
+        if bad.size:
+            out.append({"joint": i + 1, "max_excess": float(excess[bad].max()),
+                        "first_t": float(t[bad[0]]), "last_t": float(t[bad[-1]]),
+                        "side": "upper" if v[bad].mean() > 0.5 * (lower[i] + upper[i]) else "lower"})
+    return out

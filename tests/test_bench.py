@@ -1,0 +1,101 @@
+"""The bench runner: resume after a kill, --rerun, changed arguments, --jobs, progress output."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from forceqp import bench, metrics
+from forceqp.cli import main
+
+CONTROL_COLUMNS = ["pos_err_max_m", "settle_time_s", "max_angle_violation_rad", "violation_steps",
+                   "infeasible_steps", "fallback_steps", "failures", "sol_err_max", "peak_qdot_norm",
+                   "kp_hat_final", "lengths_err_final_m"]
+
+
+def _done_cells(out: Path) -> list[Path]:
+    return sorted(p.parent for p in out.glob("*/*/summary.csv"))
+
+
+def test_killed_bench_resumes_without_duplicates(tmp_path):
+    out = tmp_path / "res"
+    argv = [sys.executable, "-m", "forceqp", "bench", "--scenarios", "fixed-point-pjmi-neg", "fixed-points",
+            "--solvers", "reference", "rnn", "--duration", "2.5", "--out", str(out), "--quiet", "--no-figures"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 240
+    try:
+        while not _done_cells(out):
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    done_at_kill = _done_cells(out)
+    assert 1 <= len(done_at_kill) < 4, "the kill must land mid-matrix"
+    assert not (out / "summary.csv").exists()
+    first = done_at_kill[0]
+    first_cell = (first / "cell.json").read_text()
+    # a cell killed mid-way has no summary.csv: it is not done
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    df = pd.read_csv(out / "summary.csv")
+    assert len(df) == 4 and not df.duplicated(["scenario", "solver", "profile"]).any()
+    assert (first / "cell.json").read_text() == first_cell, "a finished cell was rerun"
+    assert len(_done_cells(out)) == 4
+    for cdir in _done_cells(out):
+        assert not list(cdir.glob(".*.tmp"))
+        assert len(pd.read_csv(cdir / "trace.csv")) == 2500
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_resume_rerun_and_changed_arguments(tmp_path, capsys):
+    out = tmp_path / "res"
+    args = ["bench", "--scenarios", "fixed-points", "--solvers", "reference", "pjmi", "--duration", "0.2",
+            "--out", str(out), "--no-figures"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "[1/2]" in err and "[2/2]" in err              # one progress line per finished cell
+    cell = out / "fixed-points" / "reference" / "cell.json"
+    stamp = cell.read_text()
+    res = bench.run_bench(["fixed-points"], ["reference", "pjmi"], duration=0.2, out=out, quiet=True, figures=False)
+    assert (res.ran, res.skipped) == (0, 2) and len(res.rows) == 2
+    assert cell.read_text() == stamp
+    res = bench.run_bench(["fixed-points"], ["reference", "pjmi"], duration=0.2, out=out, quiet=True,
+                          figures=False, rerun=True)
+    assert (res.ran, res.skipped) == (2, 0)
+    assert json.loads(cell.read_text())["wall_s"] != json.loads(stamp)["wall_s"]
+    # another duration is another result: the cells rerun, and the table holds the new rows only
+    res = bench.run_bench(["fixed-points"], ["reference", "pjmi"], duration=0.25, out=out, quiet=True, figures=False)
+    assert res.ran == 2
+    df = pd.read_csv(out / "summary.csv")
+    assert len(df) == 2 and (df["steps"] == 250).all()
+    # a smaller matrix in the same folder: summary.csv lists exactly the cells asked for
+    assert main(["bench", "--scenarios", "fixed-points", "--solvers", "pjmi", "--duration", "0.25",
+                 "--out", str(out), "--no-figures", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    df = pd.read_csv(out / "summary.csv")
+    assert list(df["solver"]) == ["pjmi"]
+
+
+def test_parallel_jobs_give_the_same_rows(tmp_path):
+    scen, solvers = ["fixed-point-pjmi-neg", "circle"], ["reference", "pjmi"]
+    r1 = bench.run_bench(scen, solvers, duration=0.3, out=tmp_path / "j1", jobs=1, quiet=True, figures=False)
+    r2 = bench.run_bench(scen, solvers, duration=0.3, out=tmp_path / "j2", jobs=2, quiet=True, figures=False)
+    assert r1.failed == [] and r2.failed == []
+    a = metrics.read_summary(tmp_path / "j1" / "summary.csv")
+    b = metrics.read_summary(tmp_path / "j2" / "summary.csv")
+    assert list(a["scenario"] + a["solver"]) == list(b["scenario"] + b["solver"])  # matrix order, not finish order
+    pd.testing.assert_frame_equal(a[CONTROL_COLUMNS], b[CONTROL_COLUMNS])
+    for cdir in _done_cells(tmp_path / "j2"):
+        t1 = pd.read_csv(tmp_path / "j1" / cdir.relative_to(tmp_path / "j2") / "trace.csv")
+        t2 = pd.read_csv(cdir / "trace.csv")
+        cols = [c for c in t1.columns if c not in ("solve_us", "step_us")]
+        pd.testing.assert_frame_equal(t1[cols], t2[cols])

@@ -1,0 +1,191 @@
+"""The forceqp command line end to end (short durations): files, exact columns and dtypes,
+meta.json keys, figures, joint-limit behaviour, and every error path (exit 2, one line)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from forceqp import bench, metrics
+from forceqp.cli import main
+from forceqp.scenario import shipped_scenarios
+from forceqp.trace import COLUMNS
+
+SHIPPED = list(shipped_scenarios())
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_png(p: Path) -> bool:
+    return p.is_file() and p.stat().st_size > 1000 and p.read_bytes()[:8] == PNG
+
+
+def _check_summary_file(path: Path, nrows: int) -> pd.DataFrame:
+    with open(path, encoding="utf-8") as fh:
+        assert fh.readline().rstrip("\n") == ",".join(metrics.SUMMARY_COLUMNS)
+    df = pd.read_csv(path)  # plain read: the dtypes must come out right by themselves
+    assert list(df.columns) == list(metrics.SUMMARY_COLUMNS)
+    assert len(df) == nrows
+    for c, d in metrics.SUMMARY_DTYPES.items():
+        if d == "str":
+            assert df[c].dtype == object or pd.api.types.is_string_dtype(df[c]), c
+        else:
+            assert str(df[c].dtype) == d, (c, df[c].dtype)
+    return df
+
+
+def test_bench_every_shipped_scenario_with_three_backends(tmp_path, capsys):
+    out = tmp_path / "res"
+    rc = main(["bench", "--scenarios", *SHIPPED, "--solvers", "reference", "pjmi", "rnn",
+               "--duration", "0.3", "--out", str(out), "--quiet"])
+    assert rc == 0
+    assert capsys.readouterr().err == ""          # --quiet
+    df = _check_summary_file(out / "summary.csv", len(SHIPPED) * 3)
+    assert not df.duplicated(["scenario", "solver", "profile"]).any()
+    assert set(df["scenario"]) == set(SHIPPED) and set(df["solver"]) == {"reference", "pjmi", "rnn"}
+    assert (df["steps"] == 300).all() and (df["duration"] == 0.3).all()
+    # accuracy against the reference: the reference agrees with itself exactly
+    ref = df[df["solver"] == "reference"]
+    assert (ref["sol_err_max"] <= 1e-9).all()
+    meta = json.loads((out / "meta.json").read_text())
+    assert list(meta) == list(bench.META_KEYS)
+    for pkg in ("numpy", "pin", "qpsolvers", "osqp", "proxsuite", "clarabel", "daqp", "quadprog",
+                "piqp", "pandas", "cvxpy"):
+        assert pkg in meta["packages"]
+    assert set(meta["settings"]) == {"reference", "pjmi", "rnn"}
+    assert meta["cores"] >= 1 and meta["command"].startswith("forceqp bench")
+    for sc in SHIPPED:
+        for solver in ("reference", "pjmi", "rnn"):
+            cdir = out / sc / solver
+            with open(cdir / "trace.csv", encoding="utf-8") as fh:
+                assert fh.readline().rstrip("\n") == ",".join(COLUMNS)
+            assert len(pd.read_csv(cdir / "trace.csv")) == 300
+            _check_summary_file(cdir / "summary.csv", 1)
+        assert _is_png(out / "figures" / f"{sc}.png")
+    assert _is_png(out / "figures" / "comparison.png")
+    readme = (out / "README.md").read_text()
+    assert "## The chapter's claims" in readme and "| scenario |" in readme
+    assert "figures/comparison.png" in readme
+    # `forceqp plot DIR` redraws from the saved traces
+    (out / "figures" / "circle.png").unlink()
+    assert main(["plot", str(out)]) == 0
+    assert _is_png(out / "figures" / "circle.png")
+
+
+def test_run_writes_one_cell_with_settings(tmp_path):
+    out = tmp_path / "run"
+    rc = main(["run", "circle", "--solver", "osqp", "--profile", "high", "--duration", "0.3",
+               "--set", "max_iter=2000", "--out", str(out)])
+    assert rc == 0
+    df = _check_summary_file(out / "summary.csv", 1)
+    assert df.loc[0, "solver"] == "osqp" and df.loc[0, "profile"] == "high"
+    assert list(pd.read_csv(out / "trace.csv").columns) == list(COLUMNS)
+    meta = json.loads((out / "meta.json").read_text())
+    assert list(meta) == list(bench.META_KEYS)
+    assert meta["settings"]["osqp@high"]["max_iter"] == 2000
+    assert _is_png(out / "figures" / "circle.png")
+
+
+def test_run_no_figures_imports_neither_matplotlib_nor_cvxpy(tmp_path):
+    out = tmp_path / "nofig"
+    code = ("import sys; from forceqp.cli import main; "
+            f"rc = main(['run', 'fixed-points', '--solver', 'reference', '--duration', '0.2', '--no-figures', "
+            f"'--out', {str(out)!r}]); "
+            "bad = [m for m in ('matplotlib', 'cvxpy') if m in sys.modules]; "
+            "print(rc, bad); sys.exit(rc or bool(bad))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert (out / "trace.csv").is_file() and not (out / "figures").exists()
+
+
+def test_joint_limits_pjmi_breaks_them_bounded_backends_keep_them(tmp_path):
+    out = tmp_path / "limits"
+    assert main(["bench", "--scenarios", "fixed-point-pjmi", "--solvers", "pjmi", "rnn", "reference", "osqp",
+                 "--profile", "default", "high", "--duration", "1.0", "--out", str(out), "--quiet",
+                 "--no-figures"]) == 0
+    df = _check_summary_file(out / "summary.csv", 8)
+    rows = {(r.solver, r.profile): r for r in df.itertuples()}
+    pj = rows[("pjmi", "default")]
+    assert pj.max_angle_violation_rad > 1e-3 and pj.violation_steps > 0
+    assert pj.peak_qdot_norm > 2.0 * np.sqrt(7)      # far beyond what the ±2 rad/s box allows
+    for key in (("rnn", "default"), ("rnn", "high"), ("reference", "default"), ("reference", "high"),
+                ("osqp", "high")):
+        r = rows[key]
+        assert r.max_angle_violation_rad <= 1e-6, key
+        assert r.max_velocity_violation_rad_s <= 1e-6, key
+        assert r.violation_steps == 0, key
+    cell = json.loads((out / "fixed-point-pjmi" / "pjmi" / "cell.json").read_text())
+    assert cell["stats"]["angle_excursions"], "the excursion is recorded for the README's claims"
+    readme = (out / "README.md").read_text()
+    assert "θ6 exceeds its upper bound" in readme
+
+
+# --------------------------------------------------------------------------------------
+# error paths: exit 2, one line on stderr, nothing written
+
+
+@pytest.fixture()
+def bad_toml(tmp_path) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "x"\nduration = [1.0,\n')
+    return p
+
+
+def _errors(tmp_path: Path, bad_toml: Path) -> list[tuple[list[str], list[str]]]:
+    afile = tmp_path / "afile"
+    afile.write_text("not a folder")
+    out = str(tmp_path / "out")
+    return [
+        (["run", "circle", "--solver", "nosuch", "--out", out], ["nosuch", "osqp", "reference", "pjmi"]),
+        (["run", "nosuch", "--solver", "osqp", "--out", out], ["nosuch", *SHIPPED]),
+        (["run", str(bad_toml), "--solver", "osqp", "--out", out], ["malformed TOML"]),
+        (["run", str(tmp_path / "missing.toml"), "--solver", "osqp", "--out", out], ["no such scenario file"]),
+        (["run", "circle", "--solver", "osqp", "--set", "nosuch=1", "--out", out], ["nosuch", "max_iter"]),
+        (["run", "circle", "--solver", "osqp", "--set", "max_iter=abc", "--out", out], ["max_iter"]),
+        (["run", "circle", "--solver", "osqp", "--set", "noequals", "--out", out], ["key=value"]),
+        (["run", "circle", "--solver", "osqp", "--profile", "ultra", "--out", out], ["ultra", "default", "high"]),
+        (["bench", "--solvers", "osqp", "--profile", "ultra", "--out", out], ["ultra"]),
+        (["run", "circle", "--solver", "osqp", "--out", str(afile / "sub")], ["afile", "file"]),
+        (["bench", "--scenarios", "circle", "--solvers", "osqp", "--out", str(afile / "sub")], ["file"]),
+        (["run", "circle", "--solver", "osqp", "--duration", "-1", "--out", out], ["--duration"]),
+        (["run", "circle", "--solver", "osqp", "--duration", "abc", "--out", out], ["--duration"]),
+        (["run", "circle", "--solver", "osqp", "--duration", "nan", "--out", out], ["--duration"]),
+        (["bench", "--duration", "0", "--out", out], ["--duration"]),
+        (["run", "circle", "--solver", "osqp", "--dt", "-0.001", "--out", out], ["--dt"]),
+        (["bench", "--solvers", "nosuch", "--out", out], ["nosuch", "osqp"]),
+        (["bench", "--scenarios", "nosuch", "--out", out], ["nosuch", *SHIPPED]),
+        (["bench", "--jobs", "0", "--out", out], ["--jobs"]),
+        (["run", "circle", "--out", out], ["--solver"]),
+        (["nosuchcommand"], ["nosuchcommand"]),
+        (["plot", str(tmp_path / "empty")], ["empty"]),
+    ]
+
+
+def test_every_error_path_exits_2_with_one_line(tmp_path, bad_toml, capsys):
+    (tmp_path / "empty").mkdir()
+    for argv, words in _errors(tmp_path, bad_toml):
+        rc = main(argv)
+        cap = capsys.readouterr()
+        lines = cap.err.strip("\n").split("\n")
+        assert rc == 2, (argv, cap.err)
+        assert len(lines) == 1 and lines[0].startswith("forceqp"), (argv, cap.err)
+        for w in words:
+            assert w in lines[0], (argv, w, lines[0])
+        assert not (tmp_path / "out").exists(), argv
+        assert not (tmp_path / "empty" / "figures").exists()
+
+
+def test_exit_status_of_the_module_entry_point(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "forceqp", "run", "circle", "--solver", "nosuch",
+                          "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    assert res.stderr.count("\n") == 1 and "valid:" in res.stderr
+    res = subprocess.run([sys.executable, "-m", "forceqp", "solvers"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and "reference" in res.stdout and "osqp" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "forceqp", "scenarios"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and all(s in res.stdout for s in SHIPPED)

@@ -1,0 +1,201 @@
+"""Unit tests of forceqp.metrics (summary definitions) and forceqp.io (CSV, atomic writes) on
+synthetic traces with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from forceqp import io as fio
+from forceqp import metrics
+from forceqp.trace import COLUMNS
+
+DT = 0.001
+
+
+def synthetic_trace(T: float = 10.0, dt: float = DT) -> pd.DataFrame:
+    n = int(round(T / dt))
+    df = pd.DataFrame(np.zeros((n, len(COLUMNS))), columns=list(COLUMNS))
+    df["t"] = np.arange(n) * dt
+    df["status"] = "optimal"
+    df["fallback"] = 0
+    df["adapt_skipped"] = 0
+    df["kp_hat"] = 5000.0
+    df["kd_hat"] = 20.0
+    for i, a in enumerate([0.36, 0.42, 0.40, 0.26], start=1):
+        df[f"a_hat_{i}"] = a
+    return df
+
+
+def info(segment_starts=(0.0,), settle=2.0, normal=(0.0, 0.0, 1.0), T=10.0) -> dict:
+    return {"name": "syn", "task": "pose", "dt": DT, "duration": T, "settle_time": settle,
+            "segment_starts": list(segment_starts), "normal": list(normal),
+            "lengths": [0.36, 0.42, 0.40, 0.26],
+            "theta_min": [-2.0] * 7, "theta_max": [2.0] * 7,
+            "dtheta_min": [-2.0] * 7, "dtheta_max": [2.0] * 7}
+
+
+def test_tangential_error_ignores_the_normal_component():
+    df = synthetic_trace(1.0)
+    df["x"], df["y"], df["z"] = 0.003, 0.004, 0.5   # normal (z) offset must not count
+    e = metrics.tangential_error(df, [0.0, 0.0, 1.0])
+    assert np.allclose(e, 0.005)
+    # a tilted normal: n = (1, 0, 0) leaves y and z
+    e2 = metrics.tangential_error(df, [2.0, 0.0, 0.0])
+    assert np.allclose(e2, math.hypot(0.004, 0.5))
+
+
+def test_known_rmse_over_steady_state_only():
+    df = synthetic_trace(10.0)
+    t = df["t"].to_numpy()
+    # transient: 1 m error before t = 2 (excluded); afterwards a sine of amplitude 2 mm in x
+    df["x"] = np.where(t < 2.0, 1.0, 0.002 * np.sin(2 * np.pi * t))
+    df["ori_err_rad"] = np.where(t < 2.0, 5.0, 0.01)
+    df["force_true_n"] = np.where(t < 2.0, 100.0, 21.0)
+    df["force_d_n"] = 20.0
+    row = metrics.summarize(df, info(), solver="s", profile="default")
+    assert row["pos_rmse_m"] == pytest.approx(0.002 / math.sqrt(2), rel=1e-3)
+    assert row["pos_err_max_m"] == pytest.approx(0.002, rel=1e-6)
+    assert row["ori_rmse_rad"] == pytest.approx(0.01)
+    assert row["force_rmse_n"] == pytest.approx(1.0)
+    assert row["force_err_max_n"] == pytest.approx(1.0)
+    assert tuple(row) == metrics.SUMMARY_COLUMNS
+
+
+def test_steady_state_mask_with_a_target_switch():
+    t = np.arange(10000) * DT
+    mask = metrics.steady_state_mask(t, [0.0, 5.0], 2.0)
+    expected = ((t >= 2.0) & (t < 5.0)) | (t >= 7.0)
+    assert np.array_equal(mask, expected)
+    # a short run has no steady state: NaN metrics, not an error
+    df = synthetic_trace(0.3)
+    row = metrics.summarize(df, info(), solver="s", profile="default")
+    assert math.isnan(row["pos_rmse_m"]) and math.isnan(row["force_rmse_n"])
+
+
+def test_settle_time_per_segment_takes_the_longest():
+    df = synthetic_trace(10.0)
+    t = df["t"].to_numpy()
+    tau1, tau2, e0 = 0.1, 0.2, 0.2
+    seg2 = t >= 5.0
+    err = np.where(seg2, e0 * np.exp(-(t - 5.0) / tau2), e0 * np.exp(-t / tau1))
+    df["x"] = err
+    # exact discrete answer: the first sample after the last one above 5 mm
+    s1 = t[~seg2][np.nonzero(err[~seg2] > 0.005)[0][-1] + 1]
+    s2 = t[seg2][np.nonzero(err[seg2] > 0.005)[0][-1] + 1] - 5.0
+    assert s1 == pytest.approx(tau1 * math.log(e0 / 0.005), abs=2 * DT)
+    assert s2 == pytest.approx(tau2 * math.log(e0 / 0.005), abs=2 * DT)
+    row = metrics.summarize(df, info([0.0, 5.0]), solver="s", profile="default")
+    assert row["settle_time_s"] == pytest.approx(max(s1, s2), abs=1e-9)
+    # a segment that never stays inside the band → NaN; no excursion at all → 0
+    assert math.isnan(metrics.settle_time(t, np.where(t > 9.0, 1.0, 0.0), [0.0, 5.0]))
+    assert metrics.settle_time(t, np.zeros_like(t), [0.0, 5.0]) == 0.0
+    # re-entering the band after leaving it again counts from the last exit
+    bump = np.where((t > 1.0) & (t < 1.5), 0.01, 0.0)
+    assert metrics.settle_time(t, bump, [0.0]) == pytest.approx(1.5, abs=2 * DT)
+
+
+def test_constraint_counts_timing_and_estimates():
+    df = synthetic_trace(1.0)
+    n = len(df)
+    df.loc[10:19, "status"] = "infeasible"
+    df.loc[10:19, "fallback"] = 1
+    df.loc[30:34, "status"] = "inaccurate"
+    df.loc[40:42, "angle_violation"] = 0.5
+    df.loc[50, "velocity_violation"] = 1e-7          # below the 1e-6 tolerance: not counted
+    df.loc[51, "velocity_violation"] = 2e-6
+    df["solve_us"] = np.arange(n, dtype=float)
+    df["step_us"] = 10.0
+    df.loc[[5, 6], "step_us"] = 1500.0
+    df.loc[7, "dtheta_1"], df.loc[7, "dtheta_2"] = 3.0, 4.0
+    df.loc[n - 1, "a_hat_2"] = 0.45
+    df.loc[n - 1, "kp_hat"] = 4800.0
+    df["eq_residual"] = 1e-9
+    acc = {"sol_err": np.full(n, 1e-3), "obj_gap": np.full(n, 2e-4)}
+    row = metrics.summarize(df, info(), solver="s", profile="high", accuracy=acc, setup_us=12.5)
+    assert row["infeasible_steps"] == 10 and row["fallback_steps"] == 10
+    assert row["failures"] == 15
+    assert row["violation_steps"] == 4
+    assert row["max_angle_violation_rad"] == 0.5
+    assert row["max_velocity_violation_rad_s"] == pytest.approx(2e-6)
+    assert row["deadline_misses"] == 2
+    assert row["solve_us_median"] == pytest.approx(np.median(np.arange(n)))
+    assert row["solve_us_max"] == n - 1
+    assert row["peak_qdot_norm"] == pytest.approx(5.0)
+    assert row["lengths_err_final_m"] == pytest.approx(0.03)
+    assert row["kp_hat_final"] == 4800.0 and row["kd_hat_final"] == 20.0
+    assert row["sol_err_median"] == pytest.approx(1e-3) and row["obj_gap_median"] == pytest.approx(2e-4)
+    assert row["setup_us"] == 12.5 and row["profile"] == "high"
+    frame = metrics.summary_frame([row])
+    for c, d in metrics.SUMMARY_DTYPES.items():
+        assert (frame[c].dtype == object or pd.api.types.is_string_dtype(frame[c])) if d == "str" \
+            else str(frame[c].dtype) == d
+
+
+def test_regressor_error_vanishes_for_true_lengths_and_is_quadratic_in_the_offset():
+    rng = np.random.default_rng(0)
+    df = synthetic_trace(0.02)
+    for i in range(1, 8):
+        df[f"theta_{i}"] = rng.uniform(-1, 1, len(df))
+        df[f"dtheta_{i}"] = rng.uniform(-1, 1, len(df))
+    lengths = [0.36, 0.42, 0.40, 0.26]
+    e0 = metrics.regressor_error(df, lengths)
+    assert np.max(e0) < 1e-28
+    df["a_hat_2"] = 0.42 + 0.01
+    e1 = metrics.regressor_error(df, lengths)
+    df["a_hat_2"] = 0.42 + 0.02
+    e2 = metrics.regressor_error(df, lengths)
+    assert e1[0] == 0.0                    # ω_{−1} = 0: nothing sensed at step 0
+    assert np.allclose(e2[1:], 4 * e1[1:], rtol=1e-9)
+    assert np.all(e1[1:] > 0)
+
+
+def test_fast_csv_round_trips_the_trace(tmp_path):
+    df = synthetic_trace(0.5)
+    rng = np.random.default_rng(1)
+    df["x"] = rng.normal(size=len(df))
+    df.loc[3, "y"] = np.nan
+    df.loc[4, "z"] = np.inf
+    df.loc[5, "status"] = "infeasible"
+    df.loc[6, "fallback"] = 1
+    path = tmp_path / "trace.csv"
+    fio.write_csv(path, df)
+    back = pd.read_csv(path)
+    assert list(back.columns) == list(COLUMNS)
+    assert np.allclose(back["x"], df["x"], rtol=1e-11, atol=0)
+    assert np.isnan(back.loc[3, "y"]) and back.loc[4, "z"] == np.inf
+    assert back.loc[5, "status"] == "infeasible" and back["fallback"].dtype == np.int64
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_summary_csv_floats_stay_floats(tmp_path):
+    df = synthetic_trace(0.3)
+    row = metrics.summarize(df, info(), solver="s", profile="default")
+    fio.write_csv(tmp_path / "s.csv", metrics.summary_frame([row]), float_format="%r")
+    back = pd.read_csv(tmp_path / "s.csv")
+    for c, d in metrics.SUMMARY_DTYPES.items():
+        assert (back[c].dtype == object or pd.api.types.is_string_dtype(back[c])) if d == "str" \
+            else str(back[c].dtype) == d, c
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatch):
+    p = tmp_path / "f.txt"
+    fio.atomic_write_text(p, "old")
+
+    def failing_replace(src, dst):
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as m:
+        m.setattr(fio.os, "replace", failing_replace)
+        with pytest.raises(fio.OutputError):
+            fio.atomic_write_text(p, "new content")
+    assert p.read_text() == "old"
+    with pytest.raises(fio.OutputError):
+        fio.atomic_write_text(tmp_path / "missing" / "f.txt", "x")
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(fio.OutputError):
+        fio.check_writable_target(tmp_path / "afile" / "out")
+    assert not list(tmp_path.glob(".*.tmp"))
