@@ -50,7 +50,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -212,9 +211,11 @@ def _base_row(task: SweepTask) -> dict[str, Any]:
 
 def error_row(task: SweepTask, message: str) -> dict[str, Any]:
     """The row of a task that did not produce a trace (metrics NaN, ``error`` set)."""
+    sc = task.scenario
     row = _base_row(task)
-    row.update({"solver": task.solver, "profile": task.profile, "diverged": 0, "success": 0,
-                "error": message or "error"})
+    row.update({"scenario": sc.name, "solver": task.solver, "profile": task.profile,
+                "task": sc.task, "dt": sc.dt, "duration": sc.duration, "diverged": 0,
+                "success": 0, "error": message or "error"})
     return row
 
 
@@ -280,21 +281,11 @@ def _task_path(out: Path, key: tuple[int, str]) -> Path:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write ``text`` to ``path`` atomically (:func:`forceqp.io.atomic_write_text`: temporary
+    file in the same folder, fsync, then ``os.replace``)."""
+    from .io import atomic_write_text
+
+    atomic_write_text(path, text)
 
 
 def _store(out: Path, task: SweepTask, row: dict[str, Any]) -> None:
@@ -593,12 +584,11 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
 
 
 def _prepare_out(out: Path) -> None:
-    try:
-        (out / "tasks").mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=out / "tasks", prefix=".probe.", delete=True)
-        probe.close()
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot write the output folder: {exc.strerror or exc}") from None
+    """Check (creating nothing) that ``out`` can be written, then create ``out/tasks``."""
+    from .io import check_writable_target, ensure_dir
+
+    check_writable_target(out)
+    ensure_dir(out / "tasks")
 
 
 # --------------------------------------------------------------------------------------
@@ -637,7 +627,7 @@ def cmd(args: argparse.Namespace) -> int:
                         scheduler=args.scheduler, profile=args.profile, quiet=args.quiet,
                         accuracy=args.accuracy)
     except ForceQPError as exc:
-        print(f"forceqp sweep: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"forceqp: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     if not args.quiet:
         print(f"sweep: {res.ran} tasks run, {res.reused} reused, {time.monotonic() - t0:.1f} s; "
