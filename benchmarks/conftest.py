@@ -214,38 +214,47 @@ def summary_lines(results: list[dict]) -> list[str]:
     if solv:
         call = _pooled(solv, "call_ns")
         solve = _pooled(solv, "solve_ns")
+        sopt = _pooled(solv, "solve_opt_ns")
         agg: dict[str, dict[str, float]] = {}
         for r in solv:
             a = agg.setdefault(r["solver"], dict(nonopt=0, wrong=0, err=0.0, kkt=0.0, n=0))
             a["nonopt"] += r["non_optimal"]
             a["wrong"] += r["wrong"]
             a["n"] += r["n"]
-            a["err"] = max(a["err"], r["max_err"])
+            if np.isfinite(r["max_err"]):
+                a["err"] = max(a["err"], r["max_err"])
             a["kkt"] = max(a["kkt"], r["kkt_max"]) if r["kkt_max"] is not None else a["kkt"]
-        d_med = d_p99 = dc_med = dc_p99 = None
-        if DAQP_NATIVE in solve:
-            d_med, d_p99 = np.median(solve[DAQP_NATIVE]), np.percentile(solve[DAQP_NATIVE], 99)
-            dc_med, dc_p99 = np.median(call[DAQP_NATIVE]), np.percentile(call[DAQP_NATIVE], 99)
+        q = lambda v, p: float(np.percentile(v, p)) if len(v) else float("nan")
+        D = solve.get(DAQP_NATIVE)
+        d_med, d_p99 = (q(D, 50), q(D, 99)) if D is not None else (None, None)
+        d_opt = q(sopt[DAQP_NATIVE], 99) if DAQP_NATIVE in sopt else None
+        dc_med = q(call[DAQP_NATIVE], 50) if DAQP_NATIVE in call else None
+        ratio = lambda v, d: v / d if d else None
         rows = []
         for s in sorted(solve, key=lambda s: np.median(solve[s])):
-            med, p99 = np.median(solve[s]) / 1e3, np.percentile(solve[s], 99) / 1e3
-            cmed, cp99 = np.median(call[s]) / 1e3, np.percentile(call[s], 99) / 1e3
+            med, p99, popt = q(solve[s], 50), q(solve[s], 99), q(sopt[s], 99)
+            cmed, cp99 = q(call[s], 50), q(call[s], 99)
             a = agg[s]
             rows.append([
-                s, med, p99,
-                med * 1e3 / d_med if d_med else None, p99 * 1e3 / d_p99 if d_p99 else None,
-                cmed, cp99,
-                cmed * 1e3 / dc_med if dc_med else None, cp99 * 1e3 / dc_p99 if dc_p99 else None,
+                s, med / 1e3, p99 / 1e3, popt / 1e3, ratio(med, d_med), ratio(p99, d_p99), ratio(popt, d_opt),
+                cmed / 1e3, cp99 / 1e3, ratio(cmed, dc_med),
                 a["n"], a["nonopt"], a["wrong"], a["err"], a["kkt"] if s == "reference" else "—",
             ])
+        cores = [r["core_med_us"] for r in solv if r["solver"] == DAQP_NATIVE and r.get("core_med_us") is not None]
         out.append("Solver-only replay: per-solve times in µs, pooled over the recorded sequences of "
                    f"{', '.join(SCENARIOS)} (first step of each replay excluded). 'solve' = the "
-                   "backend's own solve_ns (the native call); 'call' = wall time of backend.solve() "
-                   "(data update, wrapper, checks). Ratios are to DAQP native in this run.")
+                   "backend's own solve_ns (its native call; for daqp-native Model.update + "
+                   "Model.solve); 'p99 opt' = p99 over the steps the recording marks optimal; "
+                   "'call' = wall time of backend.solve() (data update, wrapper, checks). Ratios are "
+                   "to daqp-native in this run. 'wrong' = steps a backend called optimal that are "
+                   "more than 1e-6 from the reference x.")
+        if cores:
+            out.append("")
+            out.append(f"(DAQP's own C-core solve_time, median over the sequences: {np.median(cores):.2f} µs.)")
         out.append("")
-        out += _table(["backend", "solve med", "solve p99", "med/DAQP", "p99/DAQP", "call med",
-                       "call p99", "call med/DAQP", "call p99/DAQP", "solves", "non-optimal",
-                       "wrong (>1e-6)", "max |x−x_ref|", "ref KKT max"], rows)
+        out += _table(["backend", "solve med", "solve p99", "p99 opt", "med/DAQP", "p99/DAQP",
+                       "p99 opt/DAQP", "call med", "call p99", "call med/DAQP", "solves",
+                       "non-optimal", "wrong", "max err vs ref", "ref KKT max"], rows)
         # per-scenario median ratio matrix
         scen = [s for s in SCENARIOS if any(r["scenario"] == s for r in solv)]
         med: dict[tuple[str, str], float] = {(r["solver"], r["scenario"]): float(np.median(r["solve_ns"])) for r in solv}

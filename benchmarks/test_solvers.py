@@ -17,7 +17,14 @@ of each round (cold: setup, no warm start) is left out of the statistics.
 persistent model set up on the first step (simple bounds first, then the m equality rows with
 sense 5), then ``update(A, bupper, blower)`` and ``solve()`` each step; ``update`` without
 ``sense`` keeps the previous solve's working set, i.e. it is warm-started. Its ``solve`` time
-is ``Model.solve()`` alone, its ``call`` time includes ``update``.
+is ``Model.update()`` + ``Model.solve()`` (``update`` does the factorisation work: it refreshes
+DAQP's LDP transform, so ``solve()`` alone would not be a solve); ``call`` adds the building of
+the bound vectors. DAQP's own C-core time (``info["solve_time"]``) is kept as ``core_ns``.
+
+Statistics over *optimal steps* (steps the recording marks ``optimal``) are kept apart: on
+the infeasible steps the exact backends differ in work (``reference`` computes the
+least-squares compromise, DAQP stops at the infeasibility certificate), so the p99 over all
+steps (≈ 1.4 % are infeasible) mixes two different jobs.
 """
 
 from __future__ import annotations
@@ -79,16 +86,18 @@ class DaqpNative:
                 self._model.setup(np.array(problem.P, dtype=float), np.array(problem.q, dtype=float),
                                   np.array(problem.A, dtype=float), bu, bl, self._sense)
                 setup = time.perf_counter_ns() - t0
+                t1 = time.perf_counter_ns()
             else:
+                t1 = t0
                 self._model.update(A=problem.A, bupper=bu, blower=bl)
-            t1 = time.perf_counter_ns()
             x, _, flag, info = self._model.solve()
             t2 = time.perf_counter_ns()
         except Exception as exc:  # pragma: no cover
             self._model = None
             return StepSolution(np.zeros(n), Status.ERROR, info={"error": repr(exc)})
         return StepSolution(np.asarray(x, dtype=float), DAQP_STATUS.get(int(flag), Status.ERROR),
-                            iterations=int(info.get("iterations", 0)), solve_ns=t2 - t1, setup_ns=setup)
+                            iterations=int(info.get("iterations", 0)), solve_ns=t2 - t1, setup_ns=setup,
+                            info={"core_ns": float(info.get("solve_time", 0.0)) * 1e9})
 
 
 def make_backend(name: str):
@@ -111,6 +120,7 @@ def replay(backend, seq: dict, epsilon: float, keep: bool = False) -> dict[str, 
     call_ns = np.empty(K, dtype=np.int64)
     X = np.empty((K, n))
     optimal = np.empty(K, dtype=bool)
+    core = np.zeros(K)
     sols = [] if keep else None
     clock = time.perf_counter_ns
     for k in range(K):
@@ -122,10 +132,11 @@ def replay(backend, seq: dict, epsilon: float, keep: bool = False) -> dict[str, 
         solve_ns[k] = sol.solve_ns
         X[k] = sol.x[:n]
         optimal[k] = sol.status is Status.OPTIMAL
+        core[k] = sol.info.get("core_ns", 0.0) if sol.info else 0.0
         if keep:
             sols.append((None if sol.y is None else np.array(sol.y),
                          None if sol.z_box is None else np.array(sol.z_box)))
-    return dict(solve_ns=solve_ns, call_ns=call_ns, x=X, optimal=optimal, sols=sols)
+    return dict(solve_ns=solve_ns, call_ns=call_ns, x=X, optimal=optimal, sols=sols, core_ns=core)
 
 
 def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, record_result):
@@ -139,9 +150,10 @@ def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, r
 
     benchmark.pedantic(one_round, rounds=bench_cfg.replay_rounds, iterations=1, warmup_rounds=0)
     first = runs[0]
+    ref_ok = seq["status"] == "optimal"
     solve = np.concatenate([r["solve_ns"][1:] for r in runs])
     call = np.concatenate([r["call_ns"][1:] for r in runs])
-    ref_ok = seq["status"] == "optimal"
+    opt_mask = np.concatenate([ref_ok[1:] for _ in runs])
     both = ref_ok & first["optimal"]
     err = np.abs(first["x"] - seq["x"]).max(axis=1)
     max_err = float(err[both].max()) if both.any() else float("nan")
@@ -160,18 +172,27 @@ def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, r
         # the reference reproduces its own recording and certifies every optimal step
         assert kkt <= 1e-10
         assert np.array_equal(first["optimal"], ref_ok)
-        # same problems, same warm-start history: the recording is reproduced on every step
-        # (on the non-optimal ones x is the least-squares compromise, as recorded)
-        assert float(err.max()) <= 1e-9
+        # same problems, same warm-start history: the recording is reproduced on the optimal
+        # steps; on the others x is the least-squares compromise (an iterative stage-1 BVLS
+        # solve, accurate to its feas_tol, recorded from the loop's own fallback call)
+        assert float(err[ref_ok].max(initial=0.0)) <= 1e-9
+        assert float(err[~ref_ok].max(initial=0.0)) <= 1e-6
     stats = dict(
         solve_med_us=float(np.median(solve)) / 1e3, solve_p99_us=float(np.percentile(solve, 99)) / 1e3,
         call_med_us=float(np.median(call)) / 1e3, call_p99_us=float(np.percentile(call, 99)) / 1e3,
+        solve_opt_med_us=float(np.median(solve[opt_mask])) / 1e3 if opt_mask.any() else None,
+        solve_opt_p99_us=float(np.percentile(solve[opt_mask], 99)) / 1e3 if opt_mask.any() else None,
         steps=int(seq["A"].shape[0]), rounds=len(runs),
         non_optimal=int((~first["optimal"]).sum()), ref_non_optimal=int((~ref_ok).sum()),
         wrong_gt_1e6=wrong, max_err=max_err, kkt_max=kkt,
     )
+    if replay_solver == DAQP_NATIVE:
+        core = np.concatenate([r["core_ns"][1:] for r in runs])
+        stats["core_med_us"] = float(np.median(core)) / 1e3
+        stats["core_p99_us"] = float(np.percentile(core, 99)) / 1e3
     benchmark.extra_info.update(stats)
     record_result("solvers", solver=replay_solver, scenario=scenario_name, solve_ns=solve, call_ns=call,
+                  solve_opt_ns=solve[opt_mask], core_med_us=stats.get("core_med_us"),
                   n=len(solve), non_optimal=stats["non_optimal"], wrong=wrong, max_err=max_err, kkt_max=kkt)
     # every backend returns a finite velocity on every step
     assert np.isfinite(first["x"]).all()
