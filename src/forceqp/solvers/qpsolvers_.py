@@ -24,16 +24,23 @@ daqp       primal_tol=1e-9 (dual_tol keeps its tighter 1e-12 default)
 quadprog   nothing (exact dual active-set method, no tolerances)
 piqp       eps_abs=1e-9, eps_rel=0, eps_duality_gap_abs=1e-9, eps_duality_gap_rel=0
 highs      primal_feasibility_tolerance=1e-9, dual_feasibility_tolerance=1e-9
-osqp       eps_abs=1e-9, eps_rel=0, polishing=True
+osqp       eps_abs=1e-9, eps_rel=0, polishing=True, max_iter=20000 (as backend ``osqp``)
 clarabel   tol_gap_abs=1e-9, tol_gap_rel=0, tol_feas=1e-9
 proxqp     eps_abs=1e-9, eps_rel=0, eps_duality_gap_abs=1e-9, eps_duality_gap_rel=0
 other      nothing
 =========  ======================================================================
 
-Status: ``Solution.found`` False → ``infeasible`` when the solver's own report says so (or,
-for solvers that report nothing, when an LP-free check cannot tell: ``error``); found True
-but the loop's own residual check fails → ``inaccurate``. The native status, where qpsolvers
-exposes one in ``Solution.extras``, is recorded in ``info["native_status"]``.
+Status: ``Solution.found`` True → ``optimal``, downgraded to ``inaccurate`` when the loop's
+own residual check fails. ``found`` False → the native status where qpsolvers exposes one in
+``Solution.extras`` (piqp, proxqp, osqp, clarabel): infeasible / iteration_limit /
+inaccurate ("solved inaccurate", "AlmostSolved") / error. Solvers that report nothing but
+failure (quadprog, daqp, highs through qpsolvers) are diagnosed by an LP feasibility check
+(scipy HiGHS, timed apart in ``info["diagnose_ns"]``, not in ``solve_ns``): ``infeasible``
+when the LP says so, else ``error`` ("found no solution although the problem is feasible").
+Known case: quadprog (Goldfarb–Idnani) raises "constraints are inconsistent" on degenerate
+feasible problems — 6 task rows with the optimum on 2–3 bounds at once, ~10 % of the
+6-row active-bound random problems — which therefore come out ``error``, never ``optimal``.
+``info["native_status"]`` keeps the native word (or "found"/"not found").
 
 This module also holds the small helpers shared by the native QP backends
 (:func:`validate_problem`, :func:`judge`), so that every QP backend classifies its output
@@ -189,7 +196,7 @@ _HIGH_SETTINGS: dict[str, dict[str, Any]] = {
     "quadprog": {},
     "piqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_duality_gap_abs": 1e-9, "eps_duality_gap_rel": 0.0},
     "highs": {"primal_feasibility_tolerance": 1e-9, "dual_feasibility_tolerance": 1e-9},
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "polishing": True},
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "polishing": True, "max_iter": 20000},
     "clarabel": {"tol_gap_abs": 1e-9, "tol_gap_rel": 0.0, "tol_feas": 1e-9},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_duality_gap_abs": 1e-9, "eps_duality_gap_rel": 0.0},
 }
@@ -271,6 +278,23 @@ class QPSolversBackend(Backend):
         info["found"] = bool(sol.found)
         if sol.found:
             status = Status.OPTIMAL
+        elif native == "not found":
+            # The solver said nothing but "no solution" (quadprog, daqp, highs through
+            # qpsolvers): tell infeasibility from a solver failure by an LP, off the clock.
+            t2 = time.perf_counter_ns()
+            try:
+                feasible = lp_feasible(problem)
+            except Exception:  # pragma: no cover - scipy failure
+                feasible = None
+            info["diagnose_ns"] = time.perf_counter_ns() - t2
+            if feasible is False:
+                status = Status.INFEASIBLE
+            else:
+                status = Status.ERROR
+                info["error"] = (
+                    f"{self.solver_name} found no solution"
+                    + (" although the problem is feasible (LP check)" if feasible else "")
+                )
         else:
             status = _status_not_found(native)
         # x is kept when the solver found one, or when it says its x is merely inaccurate or
@@ -308,17 +332,26 @@ _INACCURATE_WORDS = ("inaccurate", "almost")
 def _status_not_found(native: str) -> Status:
     """Map a not-found native status string to a Status (best effort)."""
     low = native.lower()
-    if any(w in low for w in _INACCURATE_WORDS):
-        return Status.INACCURATE
     if any(w in low for w in _INFEASIBLE_WORDS):
         return Status.INFEASIBLE
     if any(w in low for w in _ITER_WORDS):
         return Status.ITERATION_LIMIT
-    if low == "not found":
-        # Active-set solvers (quadprog, daqp through qpsolvers) report nothing but failure;
-        # on the step problem (3.10) that failure is (primal) infeasibility.
-        return Status.INFEASIBLE
+    if any(w in low for w in _INACCURATE_WORDS):
+        return Status.INACCURATE
     return Status.ERROR
+
+
+def lp_feasible(problem: qpsolvers.Problem) -> bool:
+    """LP feasibility of {A x = b, lb ≤ x ≤ ub} (scipy's HiGHS); used only after a failure."""
+    from scipy.optimize import linprog
+
+    n = int(problem.q.shape[0])
+    lb = problem.lb if problem.lb is not None else np.full(n, -np.inf)
+    ub = problem.ub if problem.ub is not None else np.full(n, np.inf)
+    bounds = [(None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi)
+              for lo, hi in zip(lb, ub)]
+    res = linprog(np.zeros(n), A_eq=problem.A, b_eq=problem.b, bounds=bounds, method="highs")
+    return res.status == 0
 
 
 def _iterations(solver: str, sol: qpsolvers.Solution) -> int:
