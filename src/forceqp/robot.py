@@ -71,8 +71,13 @@ def build_model(lengths: np.ndarray) -> pin.Model:
 
 
 @njit(cache=True)
-def _length_basis(axes: np.ndarray, U: np.ndarray, JK: np.ndarray) -> None:
-    """u_k = z_(2k−1) and J_k[:, j] = z_j × u_k for j < 2k−1 (zero otherwise), in place."""
+def _length_basis(J_world: np.ndarray, U: np.ndarray, JK: np.ndarray, J_ang: np.ndarray) -> None:
+    """u_k = z_(2k−1) and J_k[:, j] = z_j × u_k for j < 2k−1 (zero otherwise), in place.
+
+    ``J_world`` is Pinocchio's world-frame joint Jacobian; its angular rows are the axes z_j.
+    """
+    axes = J_world[3:]
+    J_ang[:, :] = axes
     for k in range(N_LENGTHS):
         jk = 2 * k
         ux, uy, uz = axes[0, jk], axes[1, jk], axes[2, jk]
@@ -87,6 +92,42 @@ def _length_basis(axes: np.ndarray, U: np.ndarray, JK: np.ndarray) -> None:
                 JK[k, 0, j] = 0.0
                 JK[k, 1, j] = 0.0
                 JK[k, 2, j] = 0.0
+
+
+@njit(cache=True)
+def _position(U, lengths, out):
+    """p = Σ_k a_k u_k."""
+    for r in range(3):
+        acc = 0.0
+        for k in range(N_LENGTHS):
+            acc += U[r, k] * lengths[k]
+        out[r] = acc
+
+
+@njit(cache=True)
+def _jacobian(JK, J_ang, lengths, out):
+    """J_pos = Σ_k a_k J_k (rows 0–2); the angular rows (3–5, if out has them) are the axes."""
+    for r in range(3):
+        for j in range(N_JOINTS):
+            acc = 0.0
+            for k in range(N_LENGTHS):
+                acc += lengths[k] * JK[k, r, j]
+            out[r, j] = acc
+    if out.shape[0] == 6:
+        for r in range(3):
+            for j in range(N_JOINTS):
+                out[3 + r, j] = J_ang[r, j]
+
+
+@njit(cache=True)
+def _regressor(JK, omega, out):
+    """Y[:, k] = J_k ω."""
+    for k in range(N_LENGTHS):
+        for r in range(3):
+            acc = 0.0
+            for j in range(N_JOINTS):
+                acc += JK[k, r, j] * omega[j]
+            out[r, k] = acc
 
 
 @dataclass(frozen=True)
@@ -123,23 +164,25 @@ class IiwaKinematics:
         # Caches filled by update(): U[:, k] = u_k (3×4), JK[k] = J_k (3×7), rotation, J_ang.
         self._U = np.zeros((3, N_LENGTHS))
         self._JK = np.zeros((N_LENGTHS, 3, N_JOINTS))
-        self._JK_flat = self._JK.reshape(N_LENGTHS, 3 * N_JOINTS)
         self._R = np.eye(3)
         self._J_ang = np.zeros((3, N_JOINTS))
+        # data.J is a live view of Pinocchio's workspace (rewritten in place by each pass)
+        self._J_world = self.data.J
 
     # -- one Pinocchio pass per configuration -------------------------------------------
     def update(self, theta: np.ndarray) -> None:
         """Run forward kinematics and joint Jacobians at θ; the ``*_at`` methods then use θ."""
         pin.computeJointJacobians(self.model, self.data, theta)
-        axes = self.data.J[3:]
-        self._J_ang[:] = axes
-        _length_basis(axes, self._U, self._JK)
+        _length_basis(self._J_world, self._U, self._JK, self._J_ang)
         self._R[:] = self.data.oMi[self._last_joint].rotation
 
     # -- combinations with a length vector ----------------------------------------------
-    def position_at(self, lengths: np.ndarray) -> np.ndarray:
+    def position_at(self, lengths: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """p(θ, a) = Σ_k a_k u_k(θ) (m) at the θ of the last :meth:`update`."""
-        return self._U @ lengths
+        if out is None:
+            out = np.empty(3)
+        _position(self._U, lengths, out)
+        return out
 
     def rotation(self) -> np.ndarray:
         """World rotation of the tool frame (independent of a)."""
@@ -152,14 +195,15 @@ class IiwaKinematics:
         """
         if out is None:
             out = np.empty((rows, N_JOINTS))
-        out[:3] = (lengths @ self._JK_flat).reshape(3, N_JOINTS)
-        if rows == 6:
-            out[3:] = self._J_ang
+        _jacobian(self._JK, self._J_ang, lengths, out)
         return out
 
-    def regressor(self, omega: np.ndarray) -> np.ndarray:
+    def regressor(self, omega: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Y(θ, ω) = [J_1 ω, …, J_4 ω] (3×4), eq. (3.3): J_pos(θ, a) ω = Y(θ, ω) a."""
-        return (self._JK @ omega).T
+        if out is None:
+            out = np.empty((3, N_LENGTHS))
+        _regressor(self._JK, omega, out)
+        return out
 
     # -- convenience (allocating) API ---------------------------------------------------
     def pose(self, theta: np.ndarray, lengths: np.ndarray) -> Pose:

@@ -42,8 +42,9 @@ default    nothing: tol_gap_abs = tol_gap_rel = tol_feas = 1e-8, max_iter = 200
 high       tol_gap_abs = 1e-9, tol_gap_rel = 0, tol_feas = 1e-9
 =========  ===================================================================
 
-Timing: ``solve_ns`` is the ``solve()`` call alone; ``setup_ns`` the ``DefaultSolver``
-construction; the per-step ``update`` is in ``info["update_ns"]``.
+Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
+call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
+``setup_ns`` is the ``DefaultSolver`` construction.
 """
 
 from __future__ import annotations
@@ -236,5 +237,5 @@ class ClarabelBackend(Backend):
                 z_box[self._L] -= zz[m + kU:]
         return StepSolution(
             x=x, status=status, iterations=iters, y=y, z_box=z_box,
-            solve_ns=t2 - t1, setup_ns=setup_ns, info=info,
+            solve_ns=t2 - t1 + info.get("update_ns", 0), setup_ns=setup_ns, info=info,
         )

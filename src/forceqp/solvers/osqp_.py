@@ -46,9 +46,9 @@ reports ``solved`` 1e-4 and more away from the optimum on about half of the rand
 problems, and with eps 1e-6 + polishing it has produced 1e9-sized "solutions" on sequences
 with active bounds; the residual check catches the infeasible ones as ``inaccurate``.
 
-Timing: ``solve_ns`` is the ``solve()`` call alone; ``setup_ns`` the object construction
-(``setup``), on the first step or a rebuild; the per-step data update and warm start are in
-``info["update_ns"]``.
+Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
+call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
+``setup_ns`` is the object construction (``setup``) on the first step or a rebuild.
 """
 
 from __future__ import annotations
@@ -242,7 +242,7 @@ class OSQPBackend(Backend):
         self._remember(x, y_all, status, info)
         return StepSolution(
             x=x, status=status, iterations=int(res.info.iter), y=y, z_box=z,
-            solve_ns=t2 - t1, setup_ns=setup_ns, info=info,
+            solve_ns=t2 - t1 + info.get("update_ns", 0), setup_ns=setup_ns, info=info,
         )
 
     def _remember(self, x: np.ndarray, y_all: np.ndarray | None, status: Status, info: dict[str, Any]) -> None:

@@ -48,8 +48,9 @@ default    nothing: eps_abs = 1e-5, eps_rel = 0, max_iter = 10000
 high       eps_abs = 1e-9, eps_rel = 0 (duality gap not checked, as default)
 =========  ================================================================
 
-Timing: ``solve_ns`` is the ``solve`` call alone; ``setup_ns`` construction + ``init``; the
-per-step ``update`` is in ``info["update_ns"]``.
+Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
+call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
+``setup_ns`` is the object construction plus ``init``.
 """
 
 from __future__ import annotations
@@ -206,5 +207,5 @@ class ProxQPBackend(Backend):
         )
         return StepSolution(
             x=x, status=status, iterations=iters, y=y, z_box=z,
-            solve_ns=solve_ns, setup_ns=setup_ns, info=info,
+            solve_ns=solve_ns + info.get("update_ns", 0), setup_ns=setup_ns, info=info,
         )
