@@ -465,7 +465,10 @@ def _run_in_pool(make_executor: Callable[[], cf.Executor], tasks: list[SweepTask
                 inflight.clear()
                 break
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+        try:
+            ex.shutdown(wait=True, cancel_futures=True)
+        except TypeError:  # distributed's ClientExecutor.shutdown(wait) has no cancel_futures
+            ex.shutdown(wait=True)
     unstarted = [t for t in reversed(queue) if t not in broken]
     return broken, unstarted
 
