@@ -202,8 +202,11 @@ def plot_comparison(cells: Sequence[dict[str, Any]], path: Path) -> Path:
         axs[1].scatter([], [], color=col[lab], label=lab)
     for i, s in enumerate(scen):
         axs[1].scatter([], [], color="gray", marker=markers[i % len(markers)], label=s)
+    from matplotlib.ticker import NullFormatter
+
     axs[1].set_xscale("log")
     axs[1].set_yscale("log")
+    axs[1].xaxis.set_minor_formatter(NullFormatter())
     axs[1].set_xlabel("median solve time (µs)")
     axs[1].set_ylabel("median ‖ω − ω*‖∞ (rad/s)")
     axs[1].set_title("(b) accuracy against solve time, one point per cell", fontsize=10)

@@ -253,15 +253,16 @@ def claims(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mapping[s
     if rr is not None and rp is not None:
         st_r, st_p = float(rr["settle_time_s"]), float(rp["settle_time_s"])
         ok = math.isfinite(st_r) and math.isfinite(st_p)
-        txt = (f"**Both RNN and PJMI converge on `fixed-point-pjmi` (§3.4.2)** — {'supported' if ok else 'not supported'}: "
-               f"settle time (5 mm) RNN {st_r:.3g} s, PJMI {st_p:.3g} s; final-window tangential RMSE "
-               f"RNN {float(rr['pos_rmse_m']):.2g} m, PJMI {float(rp['pos_rmse_m']):.2g} m.")
+        txt = (f"**Both RNN and PJMI converge on `fixed-point-pjmi`, PJMI faster (§3.4.2)** — "
+               f"{'supported' if ok else 'not supported'}: time to enter and stay within 5 mm: RNN {st_r:.3g} s, "
+               f"PJMI {st_p:.3g} s ({'PJMI faster, as the chapter says' if st_p < st_r else 'PJMI not faster'}); "
+               f"tangential RMSE after 2 s: RNN {float(rr['pos_rmse_m']):.2g} m, PJMI {float(rp['pos_rmse_m']):.2g} m.")
         neg = _row(rows, "fixed-point-pjmi-neg", "rnn")
-        if not ok and neg is not None:
+        if neg is not None and (not ok or st_r > 1.0):
             txt += (f" The printed target P1 = [0.2, 0.6, 0.094] lies on the far side of the base from P0 "
-                    f"(y ≈ −0.71); the bounded RNN reaches a joint-limit/self-motion corner instead of the target. "
-                    f"With y = −0.6 (`fixed-point-pjmi-neg`, the likely intended target) the RNN settles in "
-                    f"{float(neg['settle_time_s']):.3g} s.")
+                    f"(y ≈ −0.71, NOTES.md): the bounded methods need a long self-motion through the ±2 rad/s box "
+                    f"to get there. With y = −0.6 (`fixed-point-pjmi-neg`, the likely intended target) the RNN "
+                    f"settles in {float(neg['settle_time_s']):.3g} s.")
         out.insert(0, txt)
     return out
 
@@ -292,6 +293,11 @@ def write_readme(folder: str | Path, wall_s: float | None = None, ran: int | Non
                      "against `reference` on every step, trace and files).")
     lines.append("- Regenerate from scratch: `forceqp bench --jobs 2 --rerun` (default matrix, writes `results/`); "
                  "redraw the figures only: `forceqp plot results/`.")
+    gi = d / ".gitignore"
+    if gi.is_file() and "trace.csv" in gi.read_text(encoding="utf-8"):
+        lines.append("- The per-step files (`<scenario>/<solver>/trace.csv`, `derived.csv`) are git-ignored here "
+                     "for size; the bench regenerates them, and `forceqp plot` needs them. Each cell's "
+                     "`summary.csv` and `cell.json` are kept.")
     pk = meta.get("packages", {})
     lines.append(f"- Machine: {meta.get('cpu', '?')}, {meta.get('cores', '?')} cores; Python {meta.get('python', '?')}; "
                  f"forceqp {meta.get('forceqp', '?')} (git {str(meta.get('git_commit'))[:12]}); "
