@@ -23,7 +23,8 @@ unconditionally stable however large Γ·|η|²·dt is; explicit Euler diverges 
 - Ŵ: the prediction error e = ηᵀŴ − F decays as e₀ e^{−c t}, c = ηᵀΓ₁η, hence
   Ŵ⁺ = Ŵ − Γ₁ η e₀ · (1 − e^{−c dt})/c   (→ Γ₁ η e₀ dt as c → 0).
 - â: with K = Y Γ₂ Yᵀ = Q Λ Qᵀ (3×3), â⁺ = â − Γ₂ Yᵀ Q φ(Λ) Qᵀ e₀, e₀ = Y â − ẋ,
-  φ(λ) = (1 − e^{−λ dt})/λ (→ dt as λ → 0).
+  φ(λ) = (1 − e^{−λ dt})/λ (→ dt as λ → 0); evaluated by its Taylor series when ‖K dt‖ is
+  small, by the eigen-decomposition otherwise (:func:`length_flow`).
 
 Both flows move the estimate towards the least-squares fit and never overshoot it. After each
 step the estimates are projected onto their documented positive ranges (``stiffness_range``,
@@ -61,20 +62,51 @@ def force_flow(W: np.ndarray, gamma: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 @njit(cache=True)
 def length_flow(a: np.ndarray, gamma: np.ndarray, lo: float, hi: float, Y: np.ndarray,
                 xdot: np.ndarray, dt: float) -> None:
-    """â ← exact flow of dâ/dt = −Γ₂Yᵀ(Yâ − ẋ) over dt (Y, ẋ frozen), then projection."""
+    """â ← exact flow of dâ/dt = −Γ₂Yᵀ(Yâ − ẋ) over dt (Y, ẋ frozen), then projection.
+
+    â⁺ = â − Γ₂Yᵀ · dt φ₁(−K dt) e₀ with K = YΓ₂Yᵀ, e₀ = Yâ − ẋ, φ₁(z) = (e^z − 1)/z. For
+    ‖K dt‖ < 1/2 (the usual case at 1 kHz) φ₁ is summed as its Taylor series on the vector
+    e₀ (16 terms: truncation < 1e-17 relative); otherwise through the eigen-decomposition.
+    """
     GYt = np.empty((4, 3))
     for i in range(4):
         for r in range(3):
             GYt[i, r] = gamma[i] * Y[r, i]
-    e0 = Y @ a - xdot
-    K = Y @ GYt
-    lam, Q = np.linalg.eigh(K)
-    w = Q.T @ e0
+    e0 = np.empty(3)
     for r in range(3):
-        w[r] *= _phi(max(lam[r], 0.0), dt)
-    step = GYt @ (Q @ w)
+        acc = -xdot[r]
+        for i in range(4):
+            acc += Y[r, i] * a[i]
+        e0[r] = acc
+    K = np.empty((3, 3))
+    norm2 = 0.0
+    for r in range(3):
+        for c in range(3):
+            acc = 0.0
+            for i in range(4):
+                acc += Y[r, i] * GYt[i, c]
+            K[r, c] = acc * dt
+            norm2 += K[r, c] * K[r, c]
+    w = np.empty(3)
+    if norm2 < 0.25:
+        term = e0.copy()
+        w[:] = e0
+        nxt = np.empty(3)
+        for j in range(1, 17):
+            for r in range(3):
+                nxt[r] = -(K[r, 0] * term[0] + K[r, 1] * term[1] + K[r, 2] * term[2]) / (j + 1)
+            term[:] = nxt
+            w += term
+        w *= dt
+    else:
+        lam, Q = np.linalg.eigh(K)
+        v = Q.T @ e0
+        for r in range(3):
+            v[r] *= _phi(max(lam[r], 0.0) / dt, dt)
+        w = Q @ v
     for i in range(4):
-        a[i] = min(max(a[i] - step[i], lo), hi)
+        step = GYt[i, 0] * w[0] + GYt[i, 1] * w[1] + GYt[i, 2] * w[2]
+        a[i] = min(max(a[i] - step, lo), hi)
 
 
 class ForceAdaptation:
@@ -112,4 +144,4 @@ class LengthAdaptation:
 
     def update(self, Y: np.ndarray, xdot: np.ndarray, dt: float) -> None:
         """One step of dâ/dt = −Γ₂ Yᵀ(Y â − ẋ) with Y (3×4) and ẋ (3) frozen over dt."""
-        length_flow(self.a, self.gamma, self.lo, self.hi, np.ascontiguousarray(Y), xdot, dt)
+        length_flow(self.a, self.gamma, self.lo, self.hi, Y, xdot, dt)

@@ -19,8 +19,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .scenario import FaultSpec, SurfaceSpec
+
+
+@njit(cache=True)
+def penetration_and_rate(offset: float, normal: np.ndarray, x: np.ndarray, xdot: np.ndarray):
+    """(s, ṡ) = (n·p₀ − n·x, −n·ẋ) for the plane n·p = offset."""
+    nx = normal[0] * x[0] + normal[1] * x[1] + normal[2] * x[2]
+    nv = normal[0] * xdot[0] + normal[1] * xdot[1] + normal[2] * xdot[2]
+    return offset - nx, -nv
+
+
+@njit(cache=True)
+def contact_force(s: float, sdot: float, stiffness: float, damping: float) -> float:
+    """F = max(0, k_p s + k_d ṡ) for s > 0, else 0."""
+    if s <= 0.0:
+        return 0.0
+    return max(0.0, stiffness * s + damping * sdot)
 
 
 class Surface:
@@ -36,12 +53,15 @@ class Surface:
         self._loss_t, self._loss_d = f.contact_loss_time, f.contact_loss_distance
         self._jump_t, self._jump_k = f.stiffness_jump_time, f.stiffness_jump_factor
 
-    def penetration(self, x: np.ndarray, t: float = 0.0) -> float:
-        """s = n·(p₀(t) − x) (m); p₀ moves by −distance·n after a contact-loss fault."""
-        off = self.offset
+    def offset_at(self, t: float) -> float:
+        """n·p₀(t): p₀ moves by −distance·n after a contact-loss fault."""
         if 0.0 <= self._loss_t <= t:
-            off -= self._loss_d
-        return off - float(self.normal @ x)
+            return self.offset - self._loss_d
+        return self.offset
+
+    def penetration(self, x: np.ndarray, t: float = 0.0) -> float:
+        """s = n·(p₀(t) − x) (m)."""
+        return self.offset_at(t) - float(self.normal @ x)
 
     def stiffness_at(self, t: float) -> float:
         if 0.0 <= self._jump_t <= t:
@@ -50,18 +70,8 @@ class Surface:
 
     def force(self, x: np.ndarray, xdot: np.ndarray, t: float = 0.0) -> tuple[float, float, float]:
         """Return (F, s, ṡ): the true normal force (N), penetration (m) and its rate (m/s)."""
-        s = self.penetration(x, t)
-        sdot = -float(self.normal @ xdot)
-        if s <= 0.0:
-            return 0.0, s, sdot
-        return max(0.0, self.stiffness_at(t) * s + self.damping * sdot), s, sdot
-
-
-def contact_force(s: float, sdot: float, stiffness: float, damping: float) -> float:
-    """F = max(0, k_p s + k_d ṡ) for s > 0, else 0."""
-    if s <= 0.0:
-        return 0.0
-    return max(0.0, stiffness * s + damping * sdot)
+        s, sdot = penetration_and_rate(self.offset_at(t), self.normal, x, xdot)
+        return contact_force(s, sdot, self.stiffness_at(t), self.damping), s, sdot
 
 
 class ForceSensor:

@@ -34,8 +34,8 @@ from numba import njit
 from . import solvers
 from .adaptation import ForceAdaptation, LengthAdaptation
 from .admittance import AdmittanceReference
-from .bounds import escape_velocity_bounds
-from .contact import ForceSensor, Surface
+from .bounds import _escape_box
+from .contact import ForceSensor, Surface, penetration_and_rate
 from .problem import RELAXED_RHO, StepProblemBuffer
 from .robot import IiwaKinematics
 from .scenario import Scenario, load_scenario
@@ -111,6 +111,21 @@ assert COLUMNS[1] == "theta_1" and COLUMNS[15] == "x" and COLUMNS[27] == "a_hat_
     and COLUMNS[39] == "step_us" and len(COLUMNS) == 40, "update _record with the trace columns"
 
 
+@njit(cache=True)
+def _advance(theta, omega_prev, omega, dt, limit):
+    """θ ← θ + dt ω and ω_prev ← ω in place; False if ω is not finite or |θ| exceeds limit."""
+    for i in range(theta.shape[0]):
+        if not np.isfinite(omega[i]):
+            return False
+    ok = True
+    for i in range(theta.shape[0]):
+        theta[i] += dt * omega[i]
+        omega_prev[i] = omega[i]
+        if abs(theta[i]) > limit:
+            ok = False
+    return ok
+
+
 def _fallback_solver() -> Callable[[Any], StepSolution]:
     from .solvers.reference import least_squares_in_box
 
@@ -166,7 +181,7 @@ class Simulation:
         path, force_d = Path(sc.path), ForceProfile(sc.force)
         ref = AdmittanceReference(sf.normal, float(sf.normal @ sf.point), ct.tangential_gain,
                                   ct.orientation_gain, rows)
-        normal = ref.n
+        normal, plane_offset = ref.n, ref.offset
         fadapt = ForceAdaptation(sf.stiffness_estimate, sf.damping_estimate, ct.gamma_w,
                                  ct.stiffness_range, ct.damping_range)
         ladapt = LengthAdaptation(rb.lengths_estimate, ct.gamma_a, ct.length_range)
@@ -182,6 +197,7 @@ class Simulation:
         kin.update(theta)
         R_d = kin.rotation().copy()
         x_d, xdot_d = np.zeros(3), np.zeros(3)
+        x, xdot, Y = np.zeros(3), np.zeros(3), np.zeros((3, 4))
         lb, ub = np.zeros(n), np.zeros(n)
         J = np.zeros((rows, n))
         trace = TraceBuffer(steps)
@@ -195,10 +211,10 @@ class Simulation:
             t = k * dt
             # 1-2. kinematics and sensing on the true arm
             kin.update(theta)
-            x = kin.position_at(a_true)
+            kin.position_at(a_true, x)
             R = kin.rotation()
-            Y = kin.regressor(omega_prev)
-            xdot = Y @ a_true
+            kin.regressor(omega_prev, Y)
+            np.dot(Y, a_true, out=xdot)
             f_true, _, _ = surface.force(x, xdot, t)
             f_meas = sensor.measure(f_true, t)
             path.evaluate(t, x_d, xdot_d)
@@ -207,12 +223,12 @@ class Simulation:
             skipped = 0
             if adapt:
                 if math.isfinite(f_meas):
-                    s = ref.penetration(x)
+                    s, sdot = penetration_and_rate(plane_offset, normal, x, xdot)
                     if f_meas > 0.0 and s > 0.0:
                         if printed_eta:
                             eta1 = ref.normal_rate(s, fd, fadapt.W[0], fadapt.W[1])
                         else:
-                            eta1 = -float(normal @ xdot)
+                            eta1 = sdot
                         fadapt.update(s, eta1, f_meas, dt)
                     ladapt.update(Y, xdot, dt)
                 else:
@@ -221,7 +237,7 @@ class Simulation:
             a_hat = ladapt.a
             # 4. step problem
             b = ref.compute(x, x_d, xdot_d, R, R_d, fd, kp_hat, kd_hat)
-            escape_velocity_bounds(theta, tmin, tmax, dmin, dmax, alpha, lb, ub)
+            _escape_box(theta, tmin, tmax, dmin, dmax, alpha, lb, ub)
             kin.jacobian_at(a_hat, rows, out=J)
             problem = buf.update(J, b, lb, ub)
             # 5. solve (+ fallback)
@@ -250,15 +266,10 @@ class Simulation:
             trace.rows = k + 1
             if progress is not None and (k % progress_every == 0 or k == steps - 1):
                 progress(k + 1, steps)
-            # 6. integrate
-            if not np.isfinite(omega).all():
+            # 6. integrate θ ← θ + dt ω in place (stops on a non-finite or runaway state)
+            if not _advance(theta, omega_prev, omega, dt, DIVERGENCE_RAD):
                 diverged = True
                 break
-            theta = theta + dt * omega
-            if np.abs(theta).max() > DIVERGENCE_RAD:
-                diverged = True
-                break
-            omega_prev = np.array(omega, dtype=float)
 
         df = trace.to_frame()
         df.attrs.update(

@@ -515,7 +515,13 @@ def _lexls(d, q, A, b, lb, ub, lam, x, u, maxit):
     it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50)
     r1 = _eq_res(A, b, x1)
     code, it2 = _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit)
-    return code, max(it1, 0) + it2, r1, it1 >= 0
+    # BVLS may stop on its iteration cap while cycling at a degenerate vertex; a zero
+    # residual is the global minimum of stage 1 all the same.
+    bmax = 0.0
+    for k in range(m):
+        bmax = max(bmax, abs(b[k]))
+    ok1 = it1 >= 0 or r1 <= 1e-13 * (1.0 + bmax)
+    return code, max(it1, 0) + it2, r1, ok1
 
 
 @numba.njit(cache=True)
