@@ -39,7 +39,7 @@ from .contact import ForceSensor, Surface, penetration_and_rate
 from .problem import RELAXED_RHO, StepProblemBuffer
 from .robot import IiwaKinematics
 from .scenario import Scenario, load_scenario
-from .solvers.base import Backend, StepSolution, Status
+from .solvers.base import Backend, StepSolution, Status, residuals
 from .trace import COL, COLUMNS, STATUS_CODE, TraceBuffer
 from .trajectory import ForceProfile, Path
 
@@ -48,24 +48,6 @@ Observer = Callable[[int, Any, StepSolution, np.ndarray, int], None]
 STEP_US = COL["step_us"]
 #: A joint angle beyond this (rad) counts as divergence.
 DIVERGENCE_RAD = 1.0e3
-
-
-@njit(cache=True)
-def _residuals(A, b, lb, ub, x):
-    """(‖A x − b‖∞, max(0, lb − x, x − ub)∞); (inf, inf) when x is not finite."""
-    for i in range(x.shape[0]):
-        if not np.isfinite(x[i]):
-            return np.inf, np.inf
-    eq = 0.0
-    for r in range(A.shape[0]):
-        acc = -b[r]
-        for c in range(A.shape[1]):
-            acc += A[r, c] * x[c]
-        eq = max(eq, abs(acc))
-    box = 0.0
-    for i in range(x.shape[0]):
-        box = max(box, lb[i] - x[i], x[i] - ub[i])
-    return eq, box
 
 
 @njit(cache=True)
@@ -248,7 +230,7 @@ class Simulation:
             setup_ns += sol.setup_ns
             xs = sol.x
             omega = xs[:n]
-            eqr, boxv = _residuals(problem.A, problem.b, problem.lb, problem.ub, xs)
+            eqr, boxv = residuals(problem.A, problem.b, problem.lb, problem.ub, xs)
             fell_back = 0
             if is_qp and (sol.status is not optimal or eqr > tol or boxv > tol):
                 omega = fallback_fn(problem).x[:n]

@@ -15,6 +15,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 import qpsolvers
+from numba import njit
 
 from ..errors import SettingError
 
@@ -68,6 +69,46 @@ class StepSolution:
     def found(self) -> bool:
         """True when the backend claims an optimal solution."""
         return self.status is Status.OPTIMAL
+
+
+@njit(cache=True)
+def residuals(A: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray):
+    """(‖A x − b‖∞, max(0, lb − x, x − ub)∞) in one pass; (inf, inf) when x is not finite."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return np.inf, np.inf
+    eq = 0.0
+    for r in range(A.shape[0]):
+        acc = -b[r]
+        for c in range(A.shape[1]):
+            acc += A[r, c] * x[c]
+        eq = max(eq, abs(acc))
+    box = 0.0
+    for i in range(x.shape[0]):
+        box = max(box, lb[i] - x[i], x[i] - ub[i])
+    return eq, box
+
+
+@njit(cache=True)
+def data_defect(P: np.ndarray, q: np.ndarray, A: np.ndarray, b: np.ndarray, lb: np.ndarray,
+                ub: np.ndarray) -> int:
+    """0 if P, q, A, b are finite and lb, ub have no NaN; else 1 (P/q), 2 (A/b), 3 (bounds)."""
+    for v in P.ravel():
+        if not np.isfinite(v):
+            return 1
+    for v in q:
+        if not np.isfinite(v):
+            return 1
+    for v in A.ravel():
+        if not np.isfinite(v):
+            return 2
+    for v in b:
+        if not np.isfinite(v):
+            return 2
+    for i in range(lb.shape[0]):
+        if np.isnan(lb[i]) or np.isnan(ub[i]):
+            return 3
+    return 0
 
 
 def eq_residual(problem: qpsolvers.Problem, x: np.ndarray) -> float:

@@ -57,7 +57,7 @@ import numpy as np
 import qpsolvers
 
 from ..errors import SettingError
-from .base import Backend, StepSolution, Status, box_violation, eq_residual
+from .base import Backend, StepSolution, Status, data_defect, residuals
 
 # ---------------------------------------------------------------------------------------
 # Helpers shared by the QP backends
@@ -73,27 +73,24 @@ def validate_problem(problem: qpsolvers.Problem) -> str | None:
     P, q, A, b = problem.P, problem.q, problem.A, problem.b
     if P is None or q is None:
         return "problem has no P or q"
-    P = np.asarray(P)
     n = q.shape[0]
-    if P.shape != (n, n):
-        return f"P has shape {P.shape}, expected ({n}, {n})"
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(q))):
-        return "P or q has non-finite entries"
-    if A is not None:
-        if b is None or A.ndim != 2 or A.shape[1] != n or b.shape != (A.shape[0],):
-            return "A/b shapes do not match the number of variables"
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(b))):
-            return "A or b has non-finite entries"
-    for name in ("lb", "ub"):
-        v = getattr(problem, name)
-        if v is not None:
-            if v.shape != (n,):
-                return f"{name} has shape {v.shape}, expected ({n},)"
-            if np.any(np.isnan(v)):
-                return f"{name} has NaN entries"
+    if np.shape(P) != (n, n):
+        return f"P has shape {np.shape(P)}, expected ({n}, {n})"
+    if A is None or b is None or A.ndim != 2 or A.shape[1] != n or b.shape != (A.shape[0],):
+        return "A/b shapes do not match the number of variables"
+    lb, ub = problem.lb, problem.ub
+    if lb is None or ub is None:
+        return "the step problem needs both lb and ub (±inf where unbounded)"
+    if lb.shape != (n,) or ub.shape != (n,):
+        return f"lb/ub have shapes {lb.shape}/{ub.shape}, expected ({n},)"
     if problem.G is not None:
         return "inequality rows G x ≤ h are not part of the step problem (3.10)"
-    return None
+    try:
+        defect = data_defect(np.asarray(P, dtype=float), q, A, b, lb, ub)
+    except Exception:  # e.g. a sparse P or an integer array of another layout
+        defect = 0 if all(np.all(np.isfinite(np.asarray(v))) for v in (P, q, A, b)) else 1
+    return (None, "P or q has non-finite entries", "A or b has non-finite entries",
+            "lb or ub has NaN entries")[defect]
 
 
 def error_solution(problem: qpsolvers.Problem, message: str, **info: Any) -> StepSolution:
@@ -120,15 +117,14 @@ def judge(
     n = int(problem.q.shape[0])
     if x is None and status is not Status.OPTIMAL:
         return np.zeros(n), status
-    if x is None or np.shape(x) != (n,) or not np.all(np.isfinite(x)):
+    if x is None or np.shape(x) != (n,) or not np.isfinite(x).all():
         info["nonfinite_x"] = True
         if status is Status.OPTIMAL:
             status = Status.INACCURATE
             info["downgraded"] = "solver claimed optimal with a non-finite or missing x"
         return np.zeros(n), status
     x = np.array(x, dtype=float)  # own copy: native buffers may be reused by the solver
-    res = eq_residual(problem, x)
-    viol = box_violation(problem, x)
+    res, viol = residuals(problem.A, problem.b, problem.lb, problem.ub, x)
     info["eq_residual"] = res
     info["box_violation"] = viol
     if status is Status.OPTIMAL and max(res, viol) > check_tol:
