@@ -24,6 +24,7 @@ they are. A run whose applied ω is non-finite stops there (``trace.attrs["diver
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from typing import Any, Callable, Mapping
@@ -151,7 +152,20 @@ class Simulation:
 
         ``trace.attrs`` holds ``scenario``, ``solver``, ``profile``, ``relaxed``, ``dt``,
         ``diverged``, ``setup_us`` (backend setup time summed) and ``settings``.
+
+        Python's cyclic garbage collector is paused during the loop (the step allocates no
+        cycles; a full collection can take milliseconds, i.e. a missed 1 kHz deadline) and
+        restored afterwards.
         """
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._run(observer, progress, progress_every)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    def _run(self, observer, progress, progress_every):
         sc = self.scenario
         rb, sf, ct = sc.robot, sc.surface, sc.controller
         kin, backend, buf = self.kin, self.backend, self.buffer
