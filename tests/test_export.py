@@ -136,4 +136,5 @@ def test_cli_unwritable(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert main(["export", "circle", "--duration", "0.05", "--out", str(blocker / "c.npz")]) == 2
-    assert "cannot write" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "cannot" in err and str(blocker) in err and err.count("\n") == 1

@@ -156,26 +156,15 @@ def save_problems(data: dict[str, np.ndarray], out: str | os.PathLike) -> Path:
     The file is written to a temporary name in the same folder, then renamed, so an
     interrupted export never leaves a truncated file. Raises :class:`OutputError`.
     """
+    import io as _io
+
+    from .io import atomic_write_bytes, ensure_dir
+
     path = Path(out)
-    folder = path.parent if str(path.parent) else Path(".")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise OutputError(f"cannot write '{path}': {exc.strerror or exc}") from None
+    ensure_dir(path.parent if str(path.parent) else Path("."))
+    buf = _io.BytesIO()
+    np.savez_compressed(buf, **data)
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 
