@@ -263,11 +263,9 @@ def test_singular_start_is_singular():
 @pytest.mark.parametrize("solver", BOUNDED)
 def test_singular_start(solver):
     d = singular_start(circle_dict(0.5))
-    # ProxQP with its default max_iter = 10000 spends ~45 s (12 M inner iterations) on the
-    # first, exactly singular and infeasible step before MAX_ITER_REACHED; reported to the
-    # backend's owner. Here with max_iter = 1000 (0.06 s) — the status is then the same.
-    settings = {"max_iter": 1000} if solver == "proxqp" else None
-    sc, trace = run(d, solver, settings)
+    # (ProxQP's own iteration caps let this first, exactly singular and infeasible step run
+    # for ~45 s; the proxqp backend caps them — see forceqp.solvers.proxqp.)
+    sc, trace = run(d, solver, None)
     row = check_contract(sc, trace, solver)
     if solver in QP:
         assert trace["status"].iloc[0] != "optimal" and trace["fallback"].iloc[0] == 1

@@ -47,12 +47,6 @@ ITERATION_LIMIT = {
     "rnn": "substeps", "rnn-converged": "max_substeps",
 }
 
-#: ProxQP (``proxqp``, ``qpsolvers:proxqp``) on an *infeasible* problem with a degenerate box
-#: (lb == ub, or widths ~1e-12) runs ~10 M inner iterations (40-100 s for one step) before
-#: MAX_ITER_REACHED: its ``max_iter`` bounds outer iterations only and its infeasibility
-#: detection does not fire. Reported to the backends' owner; until it is fixed the degenerate
-#: box property runs every other backend (the realistic-problem properties run all of them).
-SLOW_ON_DEGENERATE_INFEASIBLE = ("proxqp", "qpsolvers:proxqp")
 
 _BACKENDS: dict[str, solvers.Backend] = {}
 
@@ -234,7 +228,7 @@ def test_every_backend_on_realistic_problems(name, case):
     check_backend(name, problem, relaxed, ref)
 
 
-@pytest.mark.parametrize("name", [n for n in solvers.available() if n not in SLOW_ON_DEGENERATE_INFEASIBLE])
+@pytest.mark.parametrize("name", solvers.available())
 @settings(SETTINGS, max_examples=20)
 @given(case=step_problems(degenerate=True))
 def test_every_backend_on_degenerate_boxes(name, case):

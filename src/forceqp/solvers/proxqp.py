@@ -38,15 +38,23 @@ loop's own residual check (:func:`.qpsolvers_.judge`) can downgrade ``optimal`` 
 ``inaccurate``. Known trap (recorded in the tests): ProxQP has reported PRIMAL_INFEASIBLE on
 about 1 % of feasible step problems; the loop then falls back, as for any non-optimal status.
 
-Profiles (``default`` = proxsuite's own defaults; ``high`` as qpbenchmark's high accuracy;
+Profiles (``default`` = proxsuite's own tolerances; ``high`` as qpbenchmark's high accuracy;
 ProxQP has no polishing):
 
 =========  ================================================================
 profile    sets
 =========  ================================================================
-default    nothing: eps_abs = 1e-5, eps_rel = 0, max_iter = 10000
+default    proxsuite's eps_abs = 1e-5, eps_rel = 0
 high       eps_abs = 1e-9, eps_rel = 0 (duality gap not checked, as default)
 =========  ================================================================
+
+Iteration caps (both profiles): ``max_iter = 300`` outer and ``max_iter_in = 30`` inner
+iterations instead of proxsuite's 10000 / 1500. On a degenerate infeasible step (lb = ub on a
+joint with an unreachable b, or a singular J with b asking for motion along its null row)
+proxsuite's infeasibility detection does not fire and its own caps let one solve run for
+40–100 s (≈ 10⁷ inner iterations); with these caps it ends in ≈ 15 ms with
+``iteration_limit`` (the loop then falls back). On feasible step problems ProxQP needs ≤ 20
+iterations, so the caps never bind there (tests/test_qp_backends.py agreement test).
 
 Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
 call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
@@ -72,8 +80,8 @@ class ProxQPBackend(Backend):
     SETTINGS = {
         "eps_abs": 1e-5,
         "eps_rel": 0.0,
-        "max_iter": 10000,
-        "max_iter_in": 1500,
+        "max_iter": 300,
+        "max_iter_in": 30,
         "check_duality_gap": False,
         "eps_duality_gap_abs": 1e-4,
         "eps_duality_gap_rel": 0.0,

@@ -181,7 +181,7 @@ _KNOWN_SETTINGS: dict[str, dict[str, Any]] = {
     },
     "proxqp": {
         "eps_abs": 1e-5, "eps_rel": 0.0, "eps_duality_gap_abs": 1e-4,
-        "eps_duality_gap_rel": 0.0, "check_duality_gap": False, "max_iter": 10000,
+        "eps_duality_gap_rel": 0.0, "check_duality_gap": False, "max_iter": 100,
         "rho": 1e-6, "mu_eq": 1e-3, "mu_in": 1e-1, "compute_preconditioner": True,
         "backend": "dense",
     },
@@ -201,6 +201,12 @@ _HIGH_SETTINGS: dict[str, dict[str, Any]] = {
 PROFILE_SETTINGS_BY_SOLVER: dict[str, dict[str, dict[str, Any]]] = {
     s: {"default": {}, "high": dict(_HIGH_SETTINGS[s])} for s in _KNOWN_SETTINGS
 }
+# ProxQP's own iteration cap lets one degenerate infeasible step run for a minute (see
+# forceqp.solvers.proxqp); proxsuite's one-shot solve() takes no inner cap, so the outer one
+# is lowered further, in both profiles (feasible step problems need <= 20 iterations).
+_PROXQP_CAPS = {"max_iter": 100}
+for _prof in PROFILE_SETTINGS_BY_SOLVER["proxqp"].values():
+    _prof.update(_PROXQP_CAPS)
 
 
 def _parse_loose(value: Any) -> Any:
