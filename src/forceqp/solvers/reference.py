@@ -90,24 +90,28 @@ def _primal(d, q, A, lb, ub, lam, x, u):
 
 
 @numba.njit(cache=True)
-def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
+def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, wk, o0):
     """Semismooth Newton (D2) with exact line search on A x(λ) = b; λ updated in place.
 
     With ``sinv`` = 1/σ > 0 it maximises the proximal dual g(λ) − ‖λ − λc‖²/(2σ) instead,
     i.e. solves A x(λ) − b − (λ − λc)/σ = 0 (one step of the proximal-point method, the
     augmented-Lagrangian step on the primal; its Newton matrix M + I/σ is never singular).
-    On return x = x(λ), u = u(λ). Returns (code, iterations).
+    ``wk[o0:]``: float workspace of at least :func:`_nw_size` (m, n) entries (nothing is
+    allocated here). On return x = x(λ), u = u(λ). Returns (code, iterations).
     """
     m, n = A.shape
-    F = np.empty(m)
-    s = np.empty(m)
-    r2 = np.empty(m)
-    M = np.empty((m, m))
-    L = np.empty((m, m))
-    w = np.empty(n)
-    v = np.empty(n)
-    bp = np.empty(2 * n)
-    lbest = lam.copy()
+    # workspace layout (indexed directly: a view costs a reference count per call)
+    oF = o0         # F (residual)
+    oS = o0 + m     # s (Newton step)
+    oR = o0 + 2 * m  # r2 (solve / refinement vector)
+    oB = o0 + 3 * m  # λ best (rounding-floor stop)
+    oM = o0 + 4 * m  # M (m×m, row-major, lower triangle used)
+    oL = oM + m * m  # L (Cholesky factor)
+    oW = oL + m * m  # w = Aᵀs
+    oV = oW + n      # v = P⁻¹w
+    oP = oV + n      # breakpoints (2n)
+    for k in range(m):
+        wk[oB + k] = lam[k]
     best = np.inf
     stall = 0
     rowabs = 0.0
@@ -140,7 +144,7 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
                 acc += A[k, i] * x[i]
             if sinv > 0.0:
                 acc -= sinv * (lam[k] - lamc[k])
-            F[k] = acc
+            wk[oF + k] = acc
             if abs(acc) > res:
                 res = abs(acc)
         if res <= tol:
@@ -150,13 +154,13 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
             if res < best:
                 best = res
                 for k in range(m):
-                    lbest[k] = lam[k]
+                    wk[oB + k] = lam[k]
                 stall = 0
             else:
                 stall += 1
             if stall >= 2 or it >= maxit:
                 for k in range(m):
-                    lam[k] = lbest[k]
+                    lam[k] = wk[oB + k]
                 _primal(d, q, A, lb, ub, lam, x, u)
                 return _OK, it
         if it >= maxit:
@@ -165,8 +169,8 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
         # M = A_F P_F⁻¹ A_Fᵀ + I/σ (lower triangle)
         for k in range(m):
             for l in range(m):
-                M[k, l] = 0.0
-            M[k, k] = sinv
+                wk[oM + k * m + l] = 0.0
+            wk[oM + k * m + k] = sinv
         for i in range(n):
             if lb[i] < u[i] < ub[i]:
                 di = 1.0 / d[i]
@@ -174,60 +178,60 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
                     aki = A[k, i] * di
                     if aki != 0.0:
                         for l in range(k + 1):
-                            M[k, l] += aki * A[l, i]
+                            wk[oM + k * m + l] += aki * A[l, i]
         maxdiag = 0.0
         for k in range(m):
-            if M[k, k] > maxdiag:
-                maxdiag = M[k, k]
+            if wk[oM + k * m + k] > maxdiag:
+                maxdiag = wk[oM + k * m + k]
         mu = 1e-13 * maxdiag if maxdiag > 0.0 else 1.0
         # Cholesky of M + μI
         for k in range(m):
             for l in range(k + 1):
-                acc = M[k, l] + (mu if k == l else 0.0)
+                acc = wk[oM + k * m + l] + (mu if k == l else 0.0)
                 for j in range(l):
-                    acc -= L[k, j] * L[l, j]
+                    acc -= wk[oL + k * m + j] * wk[oL + l * m + j]
                 if k == l:
                     if acc <= mu * 1e-3:
                         acc = mu
-                    L[k, k] = math.sqrt(acc)
+                    wk[oL + k * m + k] = math.sqrt(acc)
                 else:
-                    L[k, l] = acc / L[l, l]
+                    wk[oL + k * m + l] = acc / wk[oL + l * m + l]
         # s = (M + μI)⁻¹ F, plus one refinement step towards M⁻¹F
         for k in range(m):
-            r2[k] = F[k]
-            s[k] = 0.0
+            wk[oR + k] = wk[oF + k]
+            wk[oS + k] = 0.0
         for rep in range(2):
             for k in range(m):
-                acc = r2[k]
+                acc = wk[oR + k]
                 for j in range(k):
-                    acc -= L[k, j] * r2[j]
-                r2[k] = acc / L[k, k]
+                    acc -= wk[oL + k * m + j] * wk[oR + j]
+                wk[oR + k] = acc / wk[oL + k * m + k]
             for k in range(m - 1, -1, -1):
-                acc = r2[k]
+                acc = wk[oR + k]
                 for j in range(k + 1, m):
-                    acc -= L[j, k] * r2[j]
-                r2[k] = acc / L[k, k]
+                    acc -= wk[oL + j * m + k] * wk[oR + j]
+                wk[oR + k] = acc / wk[oL + k * m + k]
             for k in range(m):
-                s[k] += r2[k]
+                wk[oS + k] += wk[oR + k]
             if rep == 0:
                 # residual F − M s with the unregularised M (symmetric, lower stored)
                 for k in range(m):
-                    acc = F[k]
+                    acc = wk[oF + k]
                     for l in range(m):
-                        mkl = M[k, l] if l <= k else M[l, k]
-                        acc -= mkl * s[l]
-                    r2[k] = acc
+                        mkl = wk[oM + k * m + l] if l <= k else wk[oM + l * m + k]
+                        acc -= mkl * wk[oS + l]
+                    wk[oR + k] = acc
         # exact line search on φ(t) = g(λ + t s) [− ‖λ + t s − λc‖²/(2σ)]:
         # φ'(t) = wᵀx(t) − sᵀb [− (sᵀ(λ − λc) + t‖s‖²)/σ],  u(t) = u − t v
         sb = 0.0
         dp0 = 0.0
         ss = 0.0
         for k in range(m):
-            sb += s[k] * b[k]
-            dp0 += s[k] * F[k]
-            ss += s[k] * s[k]
+            sb += wk[oS + k] * b[k]
+            dp0 += wk[oS + k] * wk[oF + k]
+            ss += wk[oS + k] * wk[oS + k]
             if sinv > 0.0:
-                sb += sinv * s[k] * (lam[k] - lamc[k])
+                sb += sinv * wk[oS + k] * (lam[k] - lamc[k])
         ss *= sinv
         if not dp0 > 0.0:
             return _MAXITER, it
@@ -235,36 +239,36 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
         for i in range(n):
             acc = 0.0
             for k in range(m):
-                acc += A[k, i] * s[k]
-            w[i] = acc
+                acc += A[k, i] * wk[oS + k]
+            wk[oW + i] = acc
             vi = acc / d[i]
-            v[i] = vi
+            wk[oV + i] = vi
             if vi != 0.0:
                 t1 = (u[i] - lb[i]) / vi
                 if t1 > 0.0 and t1 < np.inf:
-                    bp[nb] = t1
+                    wk[oP + nb] = t1
                     nb += 1
                 t2 = (u[i] - ub[i]) / vi
                 if t2 > 0.0 and t2 < np.inf:
-                    bp[nb] = t2
+                    wk[oP + nb] = t2
                     nb += 1
         for j in range(1, nb):  # insertion sort
-            key = bp[j]
+            key = wk[oP + j]
             h = j - 1
-            while h >= 0 and bp[h] > key:
-                bp[h + 1] = bp[h]
+            while h >= 0 and wk[oP + h] > key:
+                wk[oP + h + 1] = wk[oP + h]
                 h -= 1
-            bp[h + 1] = key
+            wk[oP + h + 1] = key
         tprev = 0.0
         dpprev = dp0
         tstar = -1.0
         for j in range(nb):
-            t = bp[j]
+            t = wk[oP + j]
             if t <= tprev:
                 continue
             dp = -sb - t * ss
             for i in range(n):
-                dp += w[i] * _clip(u[i] - t * v[i], lb[i], ub[i])
+                dp += wk[oW + i] * _clip(u[i] - t * wk[oV + i], lb[i], ub[i])
             if dp <= 0.0:
                 tstar = tprev + dpprev * ((t - tprev) / (dpprev - dp))
                 break
@@ -274,25 +278,34 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv):
             tt = 2.0 * tprev + 1.0
             slope = ss
             for i in range(n):
-                ut = u[i] - tt * v[i]
+                ut = u[i] - tt * wk[oV + i]
                 if lb[i] < ut < ub[i]:
-                    slope += w[i] * v[i]
+                    slope += wk[oW + i] * wk[oV + i]
             if not slope > 0.0:
                 return _UNBOUNDED, it
             tstar = tprev + dpprev / slope
         for k in range(m):
-            lam[k] += tstar * s[k]
+            lam[k] += tstar * wk[oS + k]
 
 
 @numba.njit(cache=True)
-def _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, sinv_rel, maxouter):
+def _nw_size(m, n):
+    """Float workspace of :func:`_dual_newton` (F, s, r2, λbest, M, L, w, v, breakpoints)."""
+    return 4 * m + 2 * m * m + 4 * n
+
+
+@numba.njit(cache=True)
+def _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, sinv_rel, maxouter, wk):
     """Proximal-point method on the dual (augmented Lagrangian), each step by :func:`_dual_newton`.
 
     For degenerate feasible problems (b on the boundary of A·box, as in stage 2 of the
     compromise), where the plain Newton matrix is singular at the solution. σ is set to
-    1 / (sinv_rel · max diag(A P⁻¹ Aᵀ)). Returns (code, iterations).
+    1 / (sinv_rel · max diag(A P⁻¹ Aᵀ)). ``wk``: :func:`_nw_size` + m floats.
+    Returns (code, iterations).
     """
     m, n = A.shape
+    nw = _nw_size(m, n)
+    lamc = wk[nw:nw + m]
     maxdiag = 0.0
     for k in range(m):
         acc = 0.0
@@ -300,10 +313,11 @@ def _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, sinv_rel, maxouter):
             acc += A[k, i] * A[k, i] / d[i]
         maxdiag = max(maxdiag, acc)
     sinv = sinv_rel * maxdiag if maxdiag > 0.0 else sinv_rel
-    lamc = lam.copy()
+    for k in range(m):
+        lamc[k] = lam[k]
     total = 0
     for outer in range(maxouter):
-        code, it = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, 0.1 * tol, lamc, sinv)
+        code, it = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, 0.1 * tol, lamc, sinv, wk, 0)
         total += it
         if _eq_res(A, b, x) <= tol:
             return _OK, total
@@ -312,33 +326,198 @@ def _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, sinv_rel, maxouter):
     return _MAXITER, total
 
 
+# ---------------------------------------------------------------------------------------
+# small dense least squares (Householder QR over caller-provided workspace)
+# ---------------------------------------------------------------------------------------
+
+
 @numba.njit(cache=True)
-def _bvls(A, b, lb, ub, x, maxit):
+def _hqr(B, m, nc, perm, rdiag, vn, c, applyc, tolrel, pivot):
+    """Householder QR (with column pivoting when ``pivot``) of the m×nc block B[:m, :nc].
+
+    B Π = Q R: on return R's strict upper triangle is in B, its diagonal in ``rdiag``,
+    the Householder vector of step j in B[j:m, j] with squared norm vn[j]
+    (Q = H₀ ⋯ H_{k−1}, H_j = I − 2 v vᵀ/vᵀv), Π in ``perm`` (column j of R is column
+    perm[j] of B). With ``applyc``, c ← Qᵀ c. Stops at the numerical rank k (a pivot norm
+    ≤ ``tolrel``·|R₀₀|) and returns k. Nothing is allocated.
+    """
+    for j in range(nc):
+        perm[j] = j
+    kmax = min(m, nc)
+    big = 0.0
+    for j in range(kmax):
+        if pivot:
+            best = -1.0
+            jb = j
+            for l in range(j, nc):
+                acc = 0.0
+                for i in range(j, m):
+                    acc += B[i, l] * B[i, l]
+                if acc > best:
+                    best = acc
+                    jb = l
+            if jb != j:
+                for i in range(m):
+                    t = B[i, j]
+                    B[i, j] = B[i, jb]
+                    B[i, jb] = t
+                t2 = perm[j]
+                perm[j] = perm[jb]
+                perm[jb] = t2
+        acc = 0.0
+        for i in range(j, m):
+            acc += B[i, j] * B[i, j]
+        nrm = math.sqrt(acc)
+        if j == 0:
+            big = nrm
+        if nrm == 0.0 or nrm <= tolrel * big:
+            return j
+        alpha = -nrm if B[j, j] >= 0.0 else nrm
+        B[j, j] -= alpha
+        vv = 0.0
+        for i in range(j, m):
+            vv += B[i, j] * B[i, j]
+        vn[j] = vv
+        for l in range(j + 1, nc):
+            dot = 0.0
+            for i in range(j, m):
+                dot += B[i, j] * B[i, l]
+            f = 2.0 * dot / vv
+            for i in range(j, m):
+                B[i, l] -= f * B[i, j]
+        if applyc:
+            dot = 0.0
+            for i in range(j, m):
+                dot += B[i, j] * c[i]
+            f = 2.0 * dot / vv
+            for i in range(j, m):
+                c[i] -= f * B[i, j]
+        rdiag[j] = alpha
+    return kmax
+
+
+@numba.njit(cache=True)
+def _qmul(B, m, k, vn, y):
+    """y ← Q y for the Q of :func:`_hqr` (k reflectors stored in B)."""
+    for j in range(k - 1, -1, -1):
+        dot = 0.0
+        for i in range(j, m):
+            dot += B[i, j] * y[i]
+        f = 2.0 * dot / vn[j]
+        for i in range(j, m):
+            y[i] -= f * B[i, j]
+
+
+@numba.njit(cache=True)
+def _bv_size(m, n):
+    """Float workspace of :func:`_bvls` / :func:`_stage2_fast`."""
+    return 2 * m * n + 5 * m + 5 * n
+
+
+@numba.njit(cache=True)
+def _minnorm_lsq(A, idx, nf, r, p, wk, iw):
+    """p[:nf] = A_F⁺ r, the minimum-norm least-squares solution on the columns idx[:nf].
+
+    Pivoted Householder QR A_F Π = Q [R₁₁ R₁₂; 0 0] (rank k by |R_jj| > 1e-12 |R₀₀|, the
+    rcond of the former LAPACK call); full column rank: back substitution; otherwise the
+    minimum-norm solution of [R₁₁ R₁₂] Πᵀp = (Qᵀr)₁ through a QR of [R₁₁ R₁₂]ᵀ (complete
+    orthogonal decomposition). Allocation-free; returns k.
+    """
+    m, n = A.shape
+    B = wk[0:m * n].reshape((m, n))
+    B2 = wk[m * n:2 * m * n].reshape((n, m))
+    o = 2 * m * n
+    c = wk[o:o + m]
+    rd2 = wk[o + m:o + 2 * m]
+    vn2 = wk[o + 2 * m:o + 3 * m]
+    o += 3 * m
+    rd = wk[o:o + n]
+    vn = wk[o + n:o + 2 * n]
+    w = wk[o + 2 * n:o + 3 * n]
+    perm = iw[0:n]
+    perm2 = iw[n:2 * n]
+    for j in range(nf):
+        col = idx[j]
+        for k in range(m):
+            B[k, j] = A[k, col]
+    for k in range(m):
+        c[k] = r[k]
+    rank = _hqr(B, m, nf, perm, rd, vn, c, True, 1e-12, True)
+    if rank == nf:
+        for j in range(rank - 1, -1, -1):
+            acc = c[j]
+            for l in range(j + 1, rank):
+                acc -= B[j, l] * w[l]
+            w[j] = acc / rd[j]
+        for j in range(nf):
+            p[perm[j]] = w[j]
+        return rank
+    # B2 = [R11 R12]ᵀ (nf × rank), B2 = Q2 R2; solve R2ᵀ t = c[:rank], w = Q2 [t; 0]
+    for i in range(rank):
+        for l in range(nf):
+            if l < i:
+                B2[l, i] = 0.0
+            elif l == i:
+                B2[l, i] = rd[i]
+            else:
+                B2[l, i] = B[i, l]
+    k2 = _hqr(B2, nf, rank, perm2, rd2, vn2, c, False, 0.0, False)
+    for l in range(nf):
+        w[l] = 0.0
+    for i in range(k2):
+        acc = c[i]
+        for j in range(i):
+            acc -= B2[j, i] * w[j]
+        w[i] = acc / rd2[i]
+    _qmul(B2, nf, k2, vn2, w)
+    for j in range(nf):
+        p[perm[j]] = w[j]
+    return rank
+
+
+@numba.njit(cache=True)
+def _bvls(A, b, lb, ub, x, maxit, pat, guess, wk, iw, lapack):
     """Stage 1: x ∈ argmin_{lb≤x≤ub} ‖A x − b‖² by a primal active-set method (in place).
 
     Working set W = coordinates held at a bound; on the free set F the step is the
-    minimum-norm least-squares correction p_F = A_F⁺ (b − A x) (robust to rank-deficient
-    A_F), shortened to stay in the box (the first blocking coordinate joins W). At a
-    subproblem optimum the gradient g = Aᵀ(A x − b) is checked on W (g_i ≥ 0 at a lower
-    bound, ≤ 0 at an upper one) and the most violating coordinate leaves W; its step then
-    moves it strictly inwards. Returns the number of iterations (−1: limit reached).
+    minimum-norm least-squares correction p_F = A_F⁺ (b − A x) (:func:`_minnorm_lsq`,
+    robust to rank-deficient A_F), shortened to stay in the box (the first blocking
+    coordinate joins W). At a subproblem optimum the gradient g = Aᵀ(A x − b) is checked
+    on W (g_i ≥ 0 at a lower bound, ≤ 0 at an upper one) and the most violating coordinate
+    leaves W; its step then moves it strictly inwards.
+
+    ``pat`` (int, n) is the working set in and out: −1 at lb, +1 at ub, 0 otherwise. With
+    ``guess`` the method starts from it (x_i at the bound it names, the rest at clip(0));
+    any start in the box gives the same minimum, a good guess (the previous control step's
+    set) saves the iterations. On return ``pat`` holds the final set. ``wk``/``iw``: float
+    :func:`_bv_size` and int 4n workspaces. With ``lapack`` the free-set solves go through
+    LAPACK's SVD-based ``lstsq`` (rcond 1e-12) instead, which allocates: the legacy path
+    for degenerate compromises (see :func:`_stage2_any`). Returns the number of
+    iterations (−1: limit).
     """
     m, n = A.shape
-    free = np.zeros(n, dtype=np.bool_)
-    r = np.empty(m)
-    idx = np.empty(n, dtype=np.int64)
-    anorm = np.empty(n)
+    r = wk[0:m]
+    anorm = wk[m:m + n]
+    p = wk[m + n:m + 2 * n]
+    lwk = wk[m + 2 * n:]
+    idx = iw[0:n]
+    free = iw[n:2 * n]
+    liw = iw[2 * n:4 * n]
     for i in range(n):
         acc = 0.0
         for k in range(m):
             acc += A[k, i] * A[k, i]
         anorm[i] = math.sqrt(acc)
         xi = _clip(0.0, lb[i], ub[i])
+        if guess:
+            if pat[i] < 0 and lb[i] > -np.inf:
+                xi = lb[i]
+            elif pat[i] > 0 and ub[i] < np.inf:
+                xi = ub[i]
         x[i] = xi
-        free[i] = lb[i] < xi < ub[i]
-        if anorm[i] == 0.0:
-            free[i] = False  # a zero column never changes the residual
+        free[i] = 1 if (lb[i] < xi < ub[i] and anorm[i] > 0.0) else 0  # zero columns stay put
     it = 0
+    result = -1
     while it < maxit:
         it += 1
         for k in range(m):
@@ -352,11 +531,16 @@ def _bvls(A, b, lb, ub, x, maxit):
                 idx[nf] = i
                 nf += 1
         if nf > 0:
-            AF = np.empty((m, nf))
-            for j in range(nf):
-                for k in range(m):
-                    AF[k, j] = A[k, idx[j]]
-            p = np.linalg.lstsq(AF, r, 1e-12)[0]
+            if lapack:
+                AF = np.empty((m, nf))
+                for j in range(nf):
+                    for k in range(m):
+                        AF[k, j] = A[k, idx[j]]
+                pl = np.linalg.lstsq(AF, r, 1e-12)[0]
+                for j in range(nf):
+                    p[j] = pl[j]
+            else:
+                _minnorm_lsq(A, idx, nf, r, p, lwk, liw)
             alpha = 1.0
             jblock = -1
             for j in range(nf):
@@ -380,7 +564,7 @@ def _bvls(A, b, lb, ub, x, maxit):
             if jblock >= 0:
                 i = idx[jblock]
                 x[i] = ub[i] if p[jblock] > 0.0 else lb[i]
-                free[i] = False
+                free[i] = 0
                 continue
             for k in range(m):
                 acc = b[k]
@@ -410,9 +594,135 @@ def _bvls(A, b, lb, ub, x, maxit):
                 best = viol
                 jbest = i
         if jbest < 0:
-            return it
-        free[jbest] = True
-    return -1
+            result = it
+            break
+        free[jbest] = 1
+    for i in range(n):
+        if free[i] or not (x[i] <= lb[i] or x[i] >= ub[i]):
+            pat[i] = 0
+        elif x[i] <= lb[i]:
+            pat[i] = -1
+        else:
+            pat[i] = 1
+    return result
+
+
+@numba.njit(cache=True)
+def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
+    """Stage 2 when the stage-1 point is already its solution (the generic case); True if so.
+
+    With r = b − A x₁ ≠ 0 the stage-1 optimality g = −Aᵀr (g_i ≥ 0 at lb, ≤ 0 at ub, = 0
+    inside) makes every coordinate with g_i ≠ 0 sit at its bound in every stage-1
+    minimiser; when the inside columns A_F have full column rank, x₁ is then the only
+    feasible point of stage 2. Its multipliers: y₀ = the minimum-norm solution of
+    A_Fᵀ y = −(P_F x_F + q_F) (QR of A_F, :func:`_hqr`), then y = y₀ − t r with the
+    smallest t ≥ 0 that gives every bound coordinate the sign its bound requires
+    (z_i = −(P x + q + Aᵀy)_i changes by t A_iᵀr, negative at lb, positive at ub), which
+    is the dual ray of the stage-2 problem. Zero columns take x_i = clip(−q_i/d_i).
+    Accepted only when the KKT certificate of stage 2 (b₂ = A x) holds to ``cert_tol`` +
+    the rounding floor, so a wrong guess costs the general :func:`_stage2`, never
+    accuracy. λ, x, z out (only meaningful on True).
+    """
+    m, n = A.shape
+    r = wk[0:m]
+    y0 = wk[m:2 * m]
+    b2 = wk[2 * m:3 * m]
+    cz = wk[3 * m:3 * m + n]
+    o = 3 * m + n
+    B = wk[o:o + m * n].reshape((m, n))
+    o += m * n
+    rd = wk[o:o + n]
+    vn = wk[o + n:o + 2 * n]
+    cf = wk[o + 2 * n:o + 3 * n]
+    idx = iw[0:n]
+    perm = iw[n:2 * n]
+    for k in range(m):
+        acc = b[k]
+        for i in range(n):
+            acc -= A[k, i] * x1[i]
+        r[k] = acc
+    nf = 0
+    for i in range(n):
+        zero = True
+        for k in range(m):
+            if A[k, i] != 0.0:
+                zero = False
+                break
+        if zero:
+            x[i] = _clip(-q[i] / d[i], lb[i], ub[i])
+            continue
+        x[i] = x1[i]
+        if lb[i] < x1[i] < ub[i]:
+            idx[nf] = i
+            nf += 1
+    if nf > m:
+        return False
+    for j in range(nf):
+        col = idx[j]
+        for k in range(m):
+            B[k, j] = A[k, col]
+    rank = _hqr(B, m, nf, perm, rd, vn, y0, False, 1e-8, True)
+    if rank < nf:
+        return False
+    # Rᵀ w = Πᵀ c_F, c = −(d x + q) on F; y₀ = Q [w; 0]
+    for j in range(nf):
+        i = idx[perm[j]]
+        acc = -(d[i] * x[i] + q[i])
+        for l in range(j):
+            acc -= B[l, j] * cf[l]
+        cf[j] = acc / rd[j]
+    for k in range(m):
+        y0[k] = cf[k] if k < nf else 0.0
+    _qmul(B, m, nf, vn, y0)
+    rn = 0.0
+    for k in range(m):
+        rn += r[k] * r[k]
+    rn = math.sqrt(rn)
+    t = 0.0
+    for i in range(n):
+        if lb[i] < x[i] < ub[i] or lb[i] == ub[i]:
+            continue
+        ci = -(d[i] * x[i] + q[i])
+        ai = 0.0
+        an = 0.0
+        for k in range(m):
+            ci -= A[k, i] * y0[k]
+            ai += A[k, i] * r[k]
+            an += A[k, i] * A[k, i]
+        # a sign fix needs a clearly signed stage-1 gradient (|g_i| ≥ 1e-6 ‖A_i‖‖r‖): a
+        # (near-)zero g_i means the stage-1 minimiser is not unique in that direction
+        thr = 1e-6 * math.sqrt(an) * rn
+        if x[i] <= lb[i]:
+            if ci > 0.0:  # need ci + t ai ≤ 0
+                if not ai < -thr:
+                    return False
+                t = max(t, ci / -ai)
+        elif ci < 0.0:  # at ub: need ci + t ai ≥ 0
+            if not ai > thr:
+                return False
+            t = max(t, -ci / ai)
+    for k in range(m):
+        lam[k] = y0[k] - t * r[k]
+    for i in range(n):
+        if lb[i] < x[i] < ub[i]:
+            z[i] = 0.0
+            continue
+        acc = -(d[i] * x[i] + q[i])
+        for k in range(m):
+            acc -= A[k, i] * lam[k]
+        # rounding may leave a zero-width sign error: the bound is active, clamp it
+        if x[i] <= lb[i] and x[i] < ub[i]:
+            acc = min(acc, 0.0)
+        elif x[i] >= ub[i] and x[i] > lb[i]:
+            acc = max(acc, 0.0)
+        z[i] = acc
+    for k in range(m):
+        acc = 0.0
+        for i in range(n):
+            acc += A[k, i] * x[i]
+        b2[k] = acc
+    cert = _cert_d(d, q, A, b2, lb, ub, x, lam, z)
+    return cert <= cert_tol + _floor(d, q, A, x, lam)
 
 
 @numba.njit(cache=True)
@@ -472,15 +782,15 @@ def _eq_res(A, b, x):
 
 
 @numba.njit(cache=True)
-def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit):
+def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit, b2, wk):
     """Stage 2 of the compromise: the QP with b replaced by A x₁ (feasible by construction).
 
     Plain Newton from λ = 0, then (b₂ = A x₁ lies on the boundary of A·box, where the plain
-    Newton matrix is singular at the solution) the proximal-point variant. λ, x, u out.
-    Returns (code, iterations); on failure x = x₁.
+    Newton matrix is singular at the solution) the proximal-point variant. λ, x, u out;
+    ``b2`` (m) and ``wk`` (:func:`_nw_size` + m) are workspace. Returns (code,
+    iterations); on failure x = x₁.
     """
     m, n = A.shape
-    b2 = np.empty(m)
     bn = 0.0
     for k in range(m):
         acc = 0.0
@@ -491,11 +801,11 @@ def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit):
     tol2 = 1e-13 * (1.0 + bn)
     for k in range(m):
         lam[k] = 0.0
-    code, it = _dual_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, lam, 0.0)
+    code, it = _dual_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, lam, 0.0, wk, 0)
     if code != _OK:
         for k in range(m):
             lam[k] = 0.0
-        code, it3 = _prox_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, 1e-10, 20)
+        code, it3 = _prox_newton(d, q, A, b2, lb, ub, lam, x, u, maxit, tol2, 1e-10, 20, wk)
         it += it3
     if code != _OK:
         for i in range(n):
@@ -504,17 +814,140 @@ def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit):
 
 
 @numba.njit(cache=True)
-def _lexls(d, q, A, b, lb, ub, lam, x, u, maxit):
-    """Least-squares compromise: stage 1 (:func:`_bvls`), then :func:`_stage2`.
+def _stage2_reduced(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, cert_tol, b2, nwk, bwk):
+    """Stage 2 on the coordinates stage 1 leaves undetermined, then the dual ray; True if certified.
 
-    λ (in/out) is the stage-2 multiplier. Returns (code of stage 2, iterations, stage-1
-    residual ‖A x₁ − b‖∞, stage-1 success flag).
+    Coordinates with a clearly signed stage-1 gradient (|g_i| ≥ 1e-6 ‖A_i‖‖r‖, g = −Aᵀr,
+    r = b − A x₁) sit at their bound in every stage-1 minimiser, so they are pinned there
+    (lb_i = ub_i = x₁_i) and stage 2 is solved by the dual Newton method (proximal
+    variant if needed) on what is left: b₂ = A x₁ lies in the relative interior of the
+    pinned problem's A·box in the usual case, so the multipliers stay moderate (the
+    unpinned stage 2 has b₂ on the boundary of A·box and multipliers that grow without
+    bound). Then λ ← λ − t r with the smallest t ≥ 0 that gives the pinned coordinates
+    the sign of their bound (u_i moves by t A_iᵀr / d_i, outwards), x = clip(u(λ)) in the
+    original box, z = P(u − x), and the stage-2 certificate decides.
     """
     m, n = A.shape
-    x1 = np.empty(n)
-    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50)
+    r = bwk[0:m]
+    lb2 = bwk[m:m + n]
+    ub2 = bwk[m + n:m + 2 * n]
+    pin = bwk[m + 2 * n:m + 3 * n]
+    rn = 0.0
+    bn = 0.0
+    for k in range(m):
+        acc = b[k]
+        acc2 = 0.0
+        for i in range(n):
+            acc -= A[k, i] * x1[i]
+            acc2 += A[k, i] * x1[i]
+        r[k] = acc
+        b2[k] = acc2
+        rn += acc * acc
+        bn = max(bn, abs(acc2))
+    rn = math.sqrt(rn)
+    for i in range(n):
+        lb2[i] = lb[i]
+        ub2[i] = ub[i]
+        pin[i] = 0.0
+        if lb[i] < x1[i] < ub[i] or lb[i] == ub[i]:
+            continue
+        ai = 0.0
+        an = 0.0
+        for k in range(m):
+            ai += A[k, i] * r[k]
+            an += A[k, i] * A[k, i]
+        thr = 1e-6 * math.sqrt(an) * rn
+        if x1[i] <= lb[i] and ai < -thr:
+            lb2[i] = ub2[i] = lb[i]
+            pin[i] = ai
+        elif x1[i] >= ub[i] and ai > thr:
+            lb2[i] = ub2[i] = ub[i]
+            pin[i] = ai
+    tol2 = 1e-13 * (1.0 + bn)
+    for k in range(m):
+        lam[k] = 0.0
+    code, it = _dual_newton(d, q, A, b2, lb2, ub2, lam, x, u, maxit, tol2, lam, 0.0, nwk, 0)
+    if code != _OK:
+        for k in range(m):
+            lam[k] = 0.0
+        code, it3 = _prox_newton(d, q, A, b2, lb2, ub2, lam, x, u, maxit, tol2, 1e-10, 20, nwk)
+    if code != _OK:
+        return False
+    t = 0.0
+    for i in range(n):
+        ai = pin[i]
+        if ai < 0.0 and u[i] > lb[i]:      # pinned at lb: need u_i + t ai/d_i ≤ lb_i
+            t = max(t, (u[i] - lb[i]) * d[i] / -ai)
+        elif ai > 0.0 and u[i] < ub[i]:    # pinned at ub: need u_i + t ai/d_i ≥ ub_i
+            t = max(t, (ub[i] - u[i]) * d[i] / ai)
+    if t > 0.0:
+        for k in range(m):
+            lam[k] -= t * r[k]
+    _primal(d, q, A, lb, ub, lam, x, u)
+    for i in range(n):
+        z[i] = d[i] * (u[i] - x[i])
+    cert = _cert_d(d, q, A, b2, lb, ub, x, lam, z)
+    return cert <= cert_tol + _floor(d, q, A, x, lam)
+
+
+@numba.njit(cache=True)
+def _stage2_any(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, b2, nwk, bwk, biw, pat, it1):
+    """Stage 2 of the compromise, cheapest certified way first; λ, x, u, z out.
+
+    1. :func:`_stage2_fast` (x₁ is the only stage-2 point), 2. :func:`_stage2_reduced`,
+    each accepted only with a certificate of stage 2 to 1e-10 and moderate multipliers
+    (rounding floor of the certificate ≤ 1e-10): then the stage-2 solution is well
+    conditioned and does not depend on which stage-1 minimiser x₁ is. 3. Otherwise the
+    step is degenerate (near-dependent inside columns, zero stage-1 gradients at bounds,
+    b₂ on the boundary of A·box with multipliers that grow without bound): its stage-2
+    solution can move with b₂ = A x₁ at the rounding level, so the legacy path is taken,
+    x₁ from a cold LAPACK-based :func:`_bvls` and the general :func:`_stage2`, whose
+    rounding is the one of the recorded fallback steps. Returns (code, iterations,
+    r1 = ‖A x₁ − b‖∞, it1 = stage-1 iterations of the x₁ used, −1: limit).
+    """
+    m, n = A.shape
+    if _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, 1e-10, bwk, biw):
+        if _floor(d, q, A, x, lam) <= 1e-10:
+            return _OK, 1, _eq_res(A, b, x1), it1
+    if _stage2_reduced(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, 1e-10, b2, nwk, bwk):
+        if _floor(d, q, A, x, lam) <= 1e-10:
+            return _OK, 2, _eq_res(A, b, x1), it1
+    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50, pat, False, bwk, biw, True)
+    code, it2 = _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit, b2, nwk)
+    for i in range(n):
+        z[i] = d[i] * (u[i] - x[i])
+    return code, max(it1, 0) + it2, _eq_res(A, b, x1), it1
+
+
+@numba.njit(cache=True)
+def _ws_sizes(m, n):
+    """Float workspace size of :func:`_solve_core` / :func:`_lexls` for A of shape m×n.
+
+    d, u, x₁ (3n), b₂ (m), Newton + proximal (:func:`_nw_size` + m), stage 1/2 least
+    squares (:func:`_bv_size`).
+    """
+    return 3 * n + 2 * m + _nw_size(m, n) + _bv_size(m, n)
+
+
+@numba.njit(cache=True)
+def _lexls(d, q, A, b, lb, ub, lam, x, u, z, maxit, wk):
+    """Least-squares compromise: stage 1 (:func:`_bvls`, cold), then :func:`_stage2_any`.
+
+    λ (in/out) is the stage-2 multiplier, z its box multiplier. Returns (code of stage 2,
+    iterations, stage-1 residual ‖A x₁ − b‖∞, stage-1 success flag).
+    """
+    m, n = A.shape
+    x1 = wk[2 * n:3 * n]
+    b2 = wk[3 * n:3 * n + m]
+    o = 3 * n + m
+    nwk = wk[o:o + _nw_size(m, n) + m]
+    bwk = wk[o + _nw_size(m, n) + m:]
+    pat = np.zeros(n)
+    biw = np.empty(4 * n, dtype=np.int64)
+    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50, pat, False, bwk, biw, False)
     r1 = _eq_res(A, b, x1)
-    code, it2 = _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit)
+    code, it2, r1, it1 = _stage2_any(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, b2, nwk, bwk,
+                                     biw, pat, it1)
     # BVLS may stop on its iteration cap while cycling at a degenerate vertex; a zero
     # residual is the global minimum of stage 1 all the same.
     bmax = 0.0
@@ -550,6 +983,38 @@ def _cert_d(d, q, A, b, lb, ub, x, y, z):
 
 
 @numba.njit(cache=True)
+def _cert_ok(d, q, A, b, lb, ub, x, y, z, cert_tol):
+    """(:func:`_cert_d`, whether it is ≤ cert_tol + :func:`_floor`) in one pass (hot path)."""
+    m, n = A.shape
+    worst = 0.0
+    sc = 0.0
+    for i in range(n):
+        dx = d[i] * x[i]
+        acc = dx + q[i] + z[i]
+        mag = abs(dx) + abs(q[i])
+        for k in range(m):
+            t = A[k, i] * y[k]
+            acc += t
+            mag += abs(t)
+        sc = max(sc, mag)
+        worst = max(worst, abs(acc))
+        worst = max(worst, lb[i] - x[i], x[i] - ub[i])
+        zi = z[i]
+        if zi > 0.0:
+            if ub[i] == np.inf:
+                worst = max(worst, zi)
+            else:
+                worst = max(worst, zi * min(1.0, abs(ub[i] - x[i])))
+        elif zi < 0.0:
+            if lb[i] == -np.inf:
+                worst = max(worst, -zi)
+            else:
+                worst = max(worst, -zi * min(1.0, abs(x[i] - lb[i])))
+    worst = max(worst, _eq_res(A, b, x))
+    return worst, worst <= cert_tol + 64.0 * 2.220446049250313e-16 * sc
+
+
+@numba.njit(cache=True)
 def _floor(d, q, A, x, y):
     """Rounding floor of the stationarity residual: 64 ε · maxᵢ(|d_i x_i| + |q_i| + Σ_k |A_ki y_k|)."""
     m, n = A.shape
@@ -563,18 +1028,28 @@ def _floor(d, q, A, x, y):
 
 
 # status codes of _solve
+_HDR = 9  # header length of _solve's workspace
 _ST_OPTIMAL = 0
 _ST_INFEASIBLE = 1
 _ST_INACCURATE = 2
 
 
 @numba.njit(cache=True)
-def _solve(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_tol):
+def _solve_core(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_tol, wks, ost):
     """One backend step. Writes [x, y, z_box] into ``out`` (length 2n + m); λ in/out.
 
+    ``wks[ost:]``: the stage-1 state st (n + 1 floats: st[:n] the last stage-1 working
+    set, wks[ost + n] = 1 when the previous step was infeasible), then the float workspace wk of
+    :func:`_ws_sizes` entries; both are kept by the backend between steps (nothing is
+    allocated on the feasible path; the compromise allocates one small int array).
+
+    0. Previous step infeasible (and ``warm``): stage 1 first, from the previous working
+       set (infeasible steps come in runs, and one run has a slowly moving working set);
+       ‖A x₁ − b‖∞ > feas_tol → infeasible, the compromise is returned (stage 2 from x₁,
+       :func:`_stage2_any`), no Newton needed.
     1. Newton from the previous λ (``warm``) or 0; done when the certificate holds.
-    2. Otherwise stage 1 of the compromise decides: ‖A x₁ − b‖∞ > feas_tol → infeasible,
-       return the compromise (stage 2 from x₁).
+    2. Otherwise stage 1 of the compromise decides (unless 0. did): ‖A x₁ − b‖∞ > feas_tol
+       → infeasible, return the compromise (stage 2 from x₁).
     3. Feasible: Newton from λ = 0 (if 1. was warm), then the proximal variant from 0;
        last resort stage 2 on A x₁ (status optimal only if the certificate holds).
 
@@ -586,12 +1061,16 @@ def _solve(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_to
     if bad != 0:
         for i in range(out.shape[0]):
             out[i] = 0.0
+        wks[ost + n] = 0.0
         return -bad, 0, 0.0, 0.0, False
     x = out[:n]
     y = out[n:n + m]
     z = out[n + m:]
-    d = np.empty(n)
-    u = np.empty(n)
+    ow = ost + n + 1  # the float workspace wk
+    d = wks[ow:ow + n]
+    u = wks[ow + n:ow + 2 * n]
+    o = ow + 3 * n + m
+    nw = _nw_size(m, n)
     _diag(P, d)
     bn = 0.0
     for k in range(m):
@@ -600,23 +1079,53 @@ def _solve(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_to
     if not warm:
         for k in range(m):
             lam[k] = 0.0
-    code, it = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0)
-    status = _ST_INACCURATE
+        wks[ost + n] = 0.0
+    it = 0
+    it1 = 0
     r1 = 0.0
+    have1 = False
+    if wks[ost + n] == 1.0:
+        x1 = wks[ow + 2 * n:ow + 3 * n]
+        b2 = wks[ow + 3 * n:ow + 3 * n + m]
+        nwk = wks[o:o + nw + m]
+        bwk = wks[o + nw + m:]
+        pat = wks[ost:ost + n]
+        biw = np.empty(4 * n, dtype=np.int64)
+        it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50, pat, True, bwk, biw, False)
+        it += max(it1, 0)
+        r1 = _eq_res(A, b, x1)
+        have1 = it1 >= 0
+        if have1 and r1 > feas_tol:
+            code, it2, r1, it1 = _stage2_any(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, b2, nwk,
+                                             bwk, biw, pat, it1)
+            for k in range(m):
+                y[k] = lam[k]
+            cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
+            return _ST_INFEASIBLE, it + it2, r1, cert, True
+        wks[ost + n] = 0.0
+    code, itn = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0, wks, o)
+    it += itn
+    status = _ST_INACCURATE
     fallback = False
     if code == _OK:
         for k in range(m):
             y[k] = lam[k]
         for i in range(n):
             z[i] = d[i] * (u[i] - x[i])
-        cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
-        if cert <= cert_tol + _floor(d, q, A, x, y):
+        cert, ok = _cert_ok(d, q, A, b, lb, ub, x, y, z, cert_tol)
+        if ok:
             return _ST_OPTIMAL, it, r1, cert, fallback
     fallback = True
-    x1 = np.empty(n)
-    it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50)
-    it += max(it1, 0)
-    r1 = _eq_res(A, b, x1)
+    x1 = wks[ow + 2 * n:ow + 3 * n]
+    b2 = wks[ow + 3 * n:ow + 3 * n + m]
+    nwk = wks[o:o + nw + m]
+    bwk = wks[o + nw + m:]
+    pat = wks[ost:ost + n]
+    biw = np.empty(4 * n, dtype=np.int64)
+    if not have1:
+        it1 = _bvls(A, b, lb, ub, x1, 20 * n + 50, pat, False, bwk, biw, False)
+        it += max(it1, 0)
+        r1 = _eq_res(A, b, x1)
     if r1 <= feas_tol or it1 < 0:
         # feasible (or undecided): retry cold, then the proximal variant
         for attempt in range(2):
@@ -625,9 +1134,9 @@ def _solve(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_to
             for k in range(m):
                 lam[k] = 0.0
             if attempt == 0:
-                code, it2 = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0)
+                code, it2 = _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0, wks, o)
             else:
-                code, it2 = _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, 1e-10, 20)
+                code, it2 = _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, 1e-10, 20, nwk)
             it += it2
             if code == _OK:
                 for k in range(m):
@@ -637,18 +1146,45 @@ def _solve(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_to
                 cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
                 if cert <= cert_tol + _floor(d, q, A, x, y):
                     return _ST_OPTIMAL, it, r1, cert, fallback
-    code, it2 = _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit)
+    code, it2, r1, it1 = _stage2_any(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, b2, nwk, bwk,
+                                     biw, pat, it1)
     it += it2
     for k in range(m):
         y[k] = lam[k]
-    for i in range(n):
-        z[i] = d[i] * (u[i] - x[i])
     cert = _cert_d(d, q, A, b, lb, ub, x, y, z)
     if r1 > feas_tol and it1 >= 0:
         status = _ST_INFEASIBLE
+        wks[ost + n] = 1.0 if warm else 0.0
     elif cert <= cert_tol + _floor(d, q, A, x, y):
         status = _ST_OPTIMAL
     return status, it, r1, cert, fallback
+
+
+@numba.njit(cache=True)
+def _solve(P, q, A, b, lb, ub, out, wk):
+    """One backend step (:func:`_solve_core`) with everything but the data in ``wk``.
+
+    ``wk`` = [header (``_HDR`` floats) | λ (m) | stage-1 state (n + 1) | workspace]; the
+    header holds the settings (max_iter, tol, warm_start, cert_tol, feas_tol) on entry and
+    (iterations, r1, certificate, fallback) on exit, so that the call unboxes eight arrays
+    and returns one int (the call overhead is a good part of a warm step). Returns the
+    status code of :func:`_solve_core`.
+    """
+    m, n = A.shape
+    lam = wk[_HDR:_HDR + m]
+    status, it, r1, cert, fb = _solve_core(P, q, A, b, lb, ub, lam, out, int(wk[0]), wk[1],
+                                           wk[2] != 0.0, wk[3], wk[4], wk, _HDR + m)
+    if fb:
+        for k in range(m):
+            if not abs(lam[k]) < np.inf:
+                for l in range(m):
+                    lam[l] = 0.0
+                break
+    wk[5] = it
+    wk[6] = r1
+    wk[7] = cert
+    wk[8] = 1.0 if fb else 0.0
+    return status
 
 
 # ---------------------------------------------------------------------------------------
@@ -767,11 +1303,12 @@ def least_squares_in_box(problem: qpsolvers.Problem) -> StepSolution:
     lam = np.zeros(m)
     x = np.empty(n)
     u = np.empty(n)
+    z = np.empty(n)
+    wk = np.zeros(_ws_sizes(m, n))
     try:
-        code, it, r1, ok1 = _lexls(d, q, A, b, lb, ub, lam, x, u, 100)
-    except Exception as exc:  # pragma: no cover - LAPACK failure inside the core
+        code, it, r1, ok1 = _lexls(d, q, A, b, lb, ub, lam, x, u, z, 100, wk)
+    except Exception as exc:  # pragma: no cover - numba errors on unexpected input
         return _error(n, m, f"least-squares core failed: {exc}", t0)
-    z = d * (u - x)
     status = Status.OPTIMAL if (code == _OK and ok1) else Status.INACCURATE
     ns = time.perf_counter_ns() - t0
     res = float(np.max(np.abs(A @ x - b))) if m else 0.0
@@ -811,18 +1348,31 @@ class ReferenceBackend(Backend):
 
     def __init__(self, profile: str = "default", **settings: Any) -> None:
         super().__init__(profile, **settings)
-        self._lam: np.ndarray | None = None
-        self._tol = float(self.settings["tol"])
-        self._cert_tol = float(self.settings["cert_tol"])
-        self._feas_tol = float(self.settings["feas_tol"])
-        self._maxit = int(self.settings["max_iter"])
-        self._warm = bool(self.settings["warm_start"])
+        self._head = np.array([int(self.settings["max_iter"]), float(self.settings["tol"]),
+                               1.0 if self.settings["warm_start"] else 0.0,
+                               float(self.settings["cert_tol"]), float(self.settings["feas_tol"])])
         self._key: tuple | None = None
         self._core = None
+        self._wshape: tuple[int, int] | None = None
+        self._wk: np.ndarray | None = None   # [header | λ | stage-1 state | workspace]
+
+    @property
+    def _lam(self) -> np.ndarray | None:
+        """The warm-start multiplier λ (a view into the workspace), None before any step."""
+        if self._wk is None:
+            return None
+        return self._wk[_HDR:_HDR + self._wshape[0]]
 
     def reset(self) -> None:
-        """Forget the warm-start multiplier."""
-        self._lam = None
+        """Forget the warm start (multiplier λ and the stage-1 working set)."""
+        if self._wk is not None:
+            self._wk[_HDR:_HDR + self._wshape[0] + self._wshape[1] + 1] = 0.0
+
+    def _workspace(self, m: int, n: int) -> None:
+        wk = np.zeros(_HDR + m + n + 1 + _ws_sizes(m, n))
+        wk[:5] = self._head
+        self._wk = wk
+        self._wshape = (m, n)
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
         """Solve (3.10) exactly, or return the least-squares compromise (see class doc)."""
@@ -844,43 +1394,40 @@ class ReferenceBackend(Backend):
             # later steps skip this when the problem's own arrays can go to the core as they are
             self._key = key if _fast_ok(problem.P, problem.q, problem.A, problem.b,
                                         problem.lb, problem.ub) else None
-            if self._lam is None or self._lam.shape[0] != A.shape[0]:
-                self._lam = np.zeros(A.shape[0])
+            if self._wshape != A.shape:
+                self._workspace(*A.shape)
             self._core = None  # set after this step's (dispatched) call
             setup_pending = True
             setup = time.perf_counter_ns() - t0
         else:
             setup_pending = False
-            if self._lam is None:
-                self._lam = np.zeros(A.shape[0])
-        m, n = A.shape[0], A.shape[1]
+        m, n = self._wshape
+        wk = self._wk
         out = np.empty(2 * n + m)
-        args = (P, q, A, b, lb, ub, self._lam, out, self._maxit, self._tol, self._warm,
-                self._cert_tol, self._feas_tol)
         core = self._core if self._key is not None else None
         t1 = time.perf_counter_ns()
         try:
             if core is not None:
-                st, it, r1, cert, fb = core(*args)
+                st = core(P, q, A, b, lb, ub, out, wk)
             else:
-                st, it, r1, cert, fb = _solve(*args)
+                st = _solve(P, q, A, b, lb, ub, out, wk)
         except Exception as exc:  # pragma: no cover - numba errors on unexpected input
-            self._lam = None
             self._key = None
+            self._wshape = None
             return _error(n, m, f"reference core failed: {exc}", t0)
         ns = time.perf_counter_ns() - t1
         if setup_pending and self._key is not None:
-            self._core = _entry_point(args)
+            self._core = _entry_point((P, q, A, b, lb, ub, out, wk))
         if st < 0:
             self._key = None
             return _error(n, m, _CHECK_MESSAGES[-st], t0)
-        if fb and not np.all(np.isfinite(self._lam)):
-            self._lam[:] = 0.0
-        info = {"fallback": fb, "kkt": cert}
+        it, r1, cert, fb = wk[5:9].tolist()
         if fb:
-            info["stage1_residual"] = r1
+            info = {"fallback": True, "kkt": cert, "stage1_residual": r1}
+        else:
+            info = {"fallback": False, "kkt": cert}
         # positional: (x, status, iterations, y, z_box, solve_ns, setup_ns, info) — cheaper
-        return StepSolution(out[:n], _STATUS[st], it, out[n:n + m], out[n + m:], ns, setup, info)
+        return StepSolution(out[:n], _STATUS[st], int(it), out[n:n + m], out[n + m:], ns, setup, info)
 
 
 def _entry_point(args: tuple):
