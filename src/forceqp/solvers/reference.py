@@ -68,7 +68,7 @@ _MAXITER = 2       # no convergence within the iteration limit
 # ---------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _clip(v: float, lo: float, hi: float) -> float:
     if v <= lo:
         return lo
@@ -77,7 +77,7 @@ def _clip(v: float, lo: float, hi: float) -> float:
     return v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _primal(d, q, A, lb, ub, lam, x, u):
     """(D1): u = −P⁻¹(q + Aᵀλ), x = clip(u, lb, ub)."""
     m, n = A.shape
@@ -89,7 +89,7 @@ def _primal(d, q, A, lb, ub, lam, x, u):
         x[i] = _clip(u[i], lb[i], ub[i])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, wk, o0):
     """Semismooth Newton (D2) with exact line search on A x(λ) = b; λ updated in place.
 
@@ -288,13 +288,13 @@ def _dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, wk, o0):
             lam[k] += tstar * wk[oS + k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _nw_size(m, n):
     """Float workspace of :func:`_dual_newton` (F, s, r2, λbest, M, L, w, v, breakpoints)."""
     return 4 * m + 2 * m * m + 4 * n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, sinv_rel, maxouter, wk):
     """Proximal-point method on the dual (augmented Lagrangian), each step by :func:`_dual_newton`.
 
@@ -331,7 +331,7 @@ def _prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, sinv_rel, maxouter, 
 # ---------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hqr(B, m, nc, perm, rdiag, vn, c, applyc, tolrel, pivot):
     """Householder QR (with column pivoting when ``pivot``) of the m×nc block B[:m, :nc].
 
@@ -396,7 +396,7 @@ def _hqr(B, m, nc, perm, rdiag, vn, c, applyc, tolrel, pivot):
     return kmax
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _qmul(B, m, k, vn, y):
     """y ← Q y for the Q of :func:`_hqr` (k reflectors stored in B)."""
     for j in range(k - 1, -1, -1):
@@ -408,13 +408,13 @@ def _qmul(B, m, k, vn, y):
             y[i] -= f * B[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _bv_size(m, n):
     """Float workspace of :func:`_bvls` / :func:`_stage2_fast`."""
     return 2 * m * n + 5 * m + 5 * n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _minnorm_lsq(A, idx, nf, r, p, wk, iw):
     """p[:nf] = A_F⁺ r, the minimum-norm least-squares solution on the columns idx[:nf].
 
@@ -475,7 +475,7 @@ def _minnorm_lsq(A, idx, nf, r, p, wk, iw):
     return rank
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _bvls(A, b, lb, ub, x, maxit, pat, guess, wk, iw, lapack):
     """Stage 1: x ∈ argmin_{lb≤x≤ub} ‖A x − b‖² by a primal active-set method (in place).
 
@@ -607,7 +607,7 @@ def _bvls(A, b, lb, ub, x, maxit, pat, guess, wk, iw, lapack):
     return result
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
     """Stage 2 when the stage-1 point is already its solution (the generic case); True if so.
 
@@ -725,7 +725,7 @@ def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
     return cert <= cert_tol + _floor(d, q, A, x, lam)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _check(P, q, A, b, lb, ub):
     """0 when the data fit the backend; else an error code (see ``_CHECK_MESSAGES``)."""
     m, n = A.shape
@@ -761,14 +761,14 @@ _CHECK_MESSAGES = {
 }
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _diag(P, d):
     n = P.shape[0]
     for i in range(n):
         d[i] = P[i, i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _eq_res(A, b, x):
     m, n = A.shape
     res = 0.0
@@ -781,7 +781,7 @@ def _eq_res(A, b, x):
     return res
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit, b2, wk):
     """Stage 2 of the compromise: the QP with b replaced by A x₁ (feasible by construction).
 
@@ -813,7 +813,7 @@ def _stage2(d, q, A, lb, ub, x1, lam, x, u, maxit, b2, wk):
     return code, it
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stage2_reduced(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, cert_tol, b2, nwk, bwk):
     """Stage 2 on the coordinates stage 1 leaves undetermined, then the dual ray; True if certified.
 
@@ -890,7 +890,7 @@ def _stage2_reduced(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, cert_tol, b2, n
     return cert <= cert_tol + _floor(d, q, A, x, lam)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stage2_any(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, b2, nwk, bwk, biw, pat, it1):
     """Stage 2 of the compromise, cheapest certified way first; λ, x, u, z out.
 
@@ -919,7 +919,7 @@ def _stage2_any(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, b2, nwk, bwk, biw, 
     return code, max(it1, 0) + it2, _eq_res(A, b, x1), it1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _ws_sizes(m, n):
     """Float workspace size of :func:`_solve_core` / :func:`_lexls` for A of shape m×n.
 
@@ -929,7 +929,7 @@ def _ws_sizes(m, n):
     return 3 * n + 2 * m + _nw_size(m, n) + _bv_size(m, n)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _lexls(d, q, A, b, lb, ub, lam, x, u, z, maxit, wk):
     """Least-squares compromise: stage 1 (:func:`_bvls`, cold), then :func:`_stage2_any`.
 
@@ -957,7 +957,7 @@ def _lexls(d, q, A, b, lb, ub, lam, x, u, z, maxit, wk):
     return code, max(it1, 0) + it2, r1, ok1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _cert_d(d, q, A, b, lb, ub, x, y, z):
     """max of the :func:`kkt_certificate` entries for P = diag(d) (compiled)."""
     m, n = A.shape
@@ -982,39 +982,46 @@ def _cert_d(d, q, A, b, lb, ub, x, y, z):
     return max(worst, _eq_res(A, b, x))
 
 
-@numba.njit(cache=True)
-def _cert_ok(d, q, A, b, lb, ub, x, y, z, cert_tol):
-    """(:func:`_cert_d`, whether it is ≤ cert_tol + :func:`_floor`) in one pass (hot path)."""
+@numba.njit(cache=True, error_model="numpy")
+def _cert_ok(d, q, A, b, lb, ub, out, cert_tol):
+    """(:func:`_cert_d`, whether it is ≤ cert_tol + :func:`_floor`) in one pass (hot path),
+    at (x, y, z) = (out[:n], out[n:n+m], out[n+m:]) (indexed: views cost reference counts)."""
     m, n = A.shape
     worst = 0.0
     sc = 0.0
+    oz = n + m
     for i in range(n):
-        dx = d[i] * x[i]
-        acc = dx + q[i] + z[i]
+        xi = out[i]
+        dx = d[i] * xi
+        acc = dx + q[i] + out[oz + i]
         mag = abs(dx) + abs(q[i])
         for k in range(m):
-            t = A[k, i] * y[k]
+            t = A[k, i] * out[n + k]
             acc += t
             mag += abs(t)
         sc = max(sc, mag)
         worst = max(worst, abs(acc))
-        worst = max(worst, lb[i] - x[i], x[i] - ub[i])
-        zi = z[i]
+        worst = max(worst, lb[i] - xi, xi - ub[i])
+        zi = out[oz + i]
         if zi > 0.0:
             if ub[i] == np.inf:
                 worst = max(worst, zi)
             else:
-                worst = max(worst, zi * min(1.0, abs(ub[i] - x[i])))
+                worst = max(worst, zi * min(1.0, abs(ub[i] - xi)))
         elif zi < 0.0:
             if lb[i] == -np.inf:
                 worst = max(worst, -zi)
             else:
-                worst = max(worst, -zi * min(1.0, abs(x[i] - lb[i])))
-    worst = max(worst, _eq_res(A, b, x))
+                worst = max(worst, -zi * min(1.0, abs(xi - lb[i])))
+    for k in range(m):
+        acc = -b[k]
+        for i in range(n):
+            acc += A[k, i] * out[i]
+        worst = max(worst, abs(acc))
     return worst, worst <= cert_tol + 64.0 * 2.220446049250313e-16 * sc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _floor(d, q, A, x, y):
     """Rounding floor of the stationarity residual: 64 ε · maxᵢ(|d_i x_i| + |q_i| + Σ_k |A_ki y_k|)."""
     m, n = A.shape
@@ -1034,7 +1041,7 @@ _ST_INFEASIBLE = 1
 _ST_INACCURATE = 2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _solve_core(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, feas_tol, wks, ost):
     """One backend step. Writes [x, y, z_box] into ``out`` (length 2n + m); λ in/out.
 
@@ -1064,8 +1071,6 @@ def _solve_core(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, fe
         wks[ost + n] = 0.0
         return -bad, 0, 0.0, 0.0, False
     x = out[:n]
-    y = out[n:n + m]
-    z = out[n + m:]
     ow = ost + n + 1  # the float workspace wk
     d = wks[ow:ow + n]
     u = wks[ow + n:ow + 2 * n]
@@ -1085,6 +1090,8 @@ def _solve_core(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, fe
     r1 = 0.0
     have1 = False
     if wks[ost + n] == 1.0:
+        y = out[n:n + m]
+        z = out[n + m:]
         x1 = wks[ow + 2 * n:ow + 3 * n]
         b2 = wks[ow + 3 * n:ow + 3 * n + m]
         nwk = wks[o:o + nw + m]
@@ -1109,13 +1116,15 @@ def _solve_core(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, fe
     fallback = False
     if code == _OK:
         for k in range(m):
-            y[k] = lam[k]
+            out[n + k] = lam[k]
         for i in range(n):
-            z[i] = d[i] * (u[i] - x[i])
-        cert, ok = _cert_ok(d, q, A, b, lb, ub, x, y, z, cert_tol)
+            out[n + m + i] = d[i] * (u[i] - x[i])
+        cert, ok = _cert_ok(d, q, A, b, lb, ub, out, cert_tol)
         if ok:
             return _ST_OPTIMAL, it, r1, cert, fallback
     fallback = True
+    y = out[n:n + m]
+    z = out[n + m:]
     x1 = wks[ow + 2 * n:ow + 3 * n]
     b2 = wks[ow + 3 * n:ow + 3 * n + m]
     nwk = wks[o:o + nw + m]
@@ -1160,7 +1169,7 @@ def _solve_core(P, q, A, b, lb, ub, lam, out, maxit, tol_rel, warm, cert_tol, fe
     return status, it, r1, cert, fallback
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _solve(P, q, A, b, lb, ub, out, wk):
     """One backend step (:func:`_solve_core`) with everything but the data in ``wk``.
 
