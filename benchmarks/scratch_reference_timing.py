@@ -11,6 +11,10 @@ both alike):
   slowly (random walk) so that consecutive problems are near-identical, with bounds
   sometimes active and occasional infeasible steps.
 
+- ``rec:<scenario>``: the recorded closed-loop sequences of ``benchmarks/data/*.npz`` (the
+  ones the benchmark suite replays), with the median / p99 of ``ref.solve`` also over the
+  recorded infeasible steps alone (the least-squares compromise).
+
 Per step the reference backend gets the step problem rewritten in place (as in the loop);
 DAQP gets ``Model.update(A, bupper, blower)`` + ``Model.solve()`` on a model set up once
 (its warm start is the previous active set). Times: ``ref.solve`` = the backend's
@@ -53,6 +57,18 @@ def loop_sequence(rng, rows, steps):
         lb, ub = testing.random_box(rng, theta)
         J = kin.jacobian(theta, a, rows=rows)
         out.append((J, J @ w, lb, ub))  # w may leave the box: active bounds, some infeasible
+    return out
+
+
+def recorded_sequences():
+    from pathlib import Path
+
+    out = {}
+    for path in sorted((Path(__file__).parent / "data").glob("*.npz")):
+        with np.load(path) as data:
+            seq = [(np.array(data["A"][k]), np.array(data["b"][k]), np.array(data["lb"][k]),
+                    np.array(data["ub"][k])) for k in range(data["A"].shape[0])]
+            out[path.stem] = (seq, np.asarray(data["status"]) != "optimal")
     return out
 
 
@@ -113,6 +129,24 @@ def main() -> None:
         rs, rc, dc, dn, it, st = run(seq, rows)
         cols = " ".join(f"{q(v, 50):7.2f} / {q(v, 99):7.2f}" for v in (rs, rc, dc, dn))
         print(f"{name:10s} {cols}   {np.mean(it):.2f}/{max(it)} {st}")
+    pooled_ref, pooled_daqp, pooled_inf = [], [], []
+    for name, (seq, infeasible) in recorded_sequences().items():
+        rows = seq[0][0].shape[0]
+        rs, rc, dc, dn, it, st = run(seq, rows)
+        cols = " ".join(f"{q(v, 50):7.2f} / {q(v, 99):7.2f}" for v in (rs, rc, dc, dn))
+        inf = np.asarray(rs, float)[infeasible]
+        print(f"rec:{name[:12]:12s} {cols}   {np.mean(it):.2f}/{max(it)} {st}"
+              f"  infeasible steps: {np.median(inf) / 1e3:.2f} / {np.percentile(inf, 99) / 1e3:.2f}")
+        pooled_ref += rs[1:]
+        pooled_daqp += dc[1:]
+        pooled_inf += list(inf)
+    if pooled_ref:
+        r, dq = np.asarray(pooled_ref, float), np.asarray(pooled_daqp, float)
+        print(f"recorded, pooled: ref.solve {np.median(r) / 1e3:.2f} / {np.percentile(r, 99) / 1e3:.2f}, "
+              f"daqp.call {np.median(dq) / 1e3:.2f} / {np.percentile(dq, 99) / 1e3:.2f} "
+              f"(ratios {np.median(r) / np.median(dq):.2f} / "
+              f"{np.percentile(r, 99) / np.percentile(dq, 99):.2f}); infeasible steps "
+              f"{np.median(pooled_inf) / 1e3:.2f} / {np.percentile(pooled_inf, 99) / 1e3:.2f}")
 
 
 if __name__ == "__main__":

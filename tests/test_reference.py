@@ -295,3 +295,126 @@ def test_certificate_detects_violations() -> None:
     c = kkt_certificate(pr, x, y, np.array([0.0, 0.4]))
     assert c["dual_sign"] == pytest.approx(0.4)
     assert c["max"] == max(v for k, v in c.items() if k != "max")
+
+
+# ---------------------------------------------------------------------------------------
+# the allocation-free stage 1 (Householder QR least squares) and the fast stage 2
+
+
+def _stage1(pr, pat=None):
+    """Run the compiled stage 1 directly (cold, or warm from the working set ``pat``)."""
+    from forceqp.solvers import reference as ref
+
+    m, n = pr.A.shape
+    x1 = np.empty(n)
+    wk = np.zeros(ref._bv_size(m, n))
+    iw = np.zeros(4 * n, dtype=np.int64)
+    guess = pat is not None
+    pat = np.zeros(n) if pat is None else np.asarray(pat, dtype=float).copy()
+    it = ref._bvls(pr.A, pr.b, pr.lb, pr.ub, x1, 20 * n + 50, pat, guess, wk, iw, False)
+    return x1, it, pat
+
+
+def _lsq_residual(A, b, lb, ub) -> float:
+    ind = lsq_linear(A, b, bounds=(lb, ub), method="bvls", tol=1e-14)
+    return float(np.linalg.norm(A @ ind.x - b))
+
+
+def test_fast_stage1_matches_lsq_linear() -> None:
+    """Stage 1 (QR-based BVLS), cold and warm-started from an unrelated working set, reaches
+    the bounded least-squares minimum of scipy's lsq_linear to 1e-9 on 240 infeasible
+    problems; the backend solving them in sequence (its stage 1 then starts from the previous
+    problem's working set) returns the same residual, and the closed-form stage 2 serves most."""
+    from forceqp.solvers import reference as ref
+
+    rng = np.random.default_rng(2024)
+    be = ReferenceBackend()
+    fast = 0
+    prev_pat = None
+    for k in range(240):
+        pr = testing.random_infeasible_problem(rng, 3 if k % 2 else 6)
+        r_ind = _lsq_residual(pr.A, pr.b, pr.lb, pr.ub)
+        x1, it, pat = _stage1(pr)
+        assert it >= 0
+        assert np.all(x1 >= pr.lb) and np.all(x1 <= pr.ub)
+        assert abs(np.linalg.norm(pr.A @ x1 - pr.b) - r_ind) <= 1e-9, (k, r_ind)
+        if prev_pat is not None and prev_pat.shape == pat.shape:
+            xw, itw, _ = _stage1(pr, prev_pat)
+            assert itw >= 0
+            assert abs(np.linalg.norm(pr.A @ xw - pr.b) - r_ind) <= 1e-9
+        prev_pat = pat
+        sol = be.solve(pr)
+        assert sol.status is Status.INFEASIBLE
+        assert abs(np.linalg.norm(pr.A @ sol.x - pr.b) - r_ind) <= 1e-9
+        # the closed form of stage 2 applies when x₁ is the only stage-1 minimiser
+        m, n = pr.A.shape
+        d = np.full(n, 2.0)
+        lam, xs, z = np.zeros(m), np.empty(n), np.empty(n)
+        wk = np.zeros(ref._bv_size(m, n))
+        iw = np.zeros(4 * n, dtype=np.int64)
+        if ref._stage2_fast(d, np.zeros(n), pr.A, pr.b, pr.lb, pr.ub, x1, lam, xs, z, 1e-10, wk, iw):
+            fast += 1
+            np.testing.assert_allclose(xs, sol.x, atol=1e-9)
+            pr2 = copy.copy(pr)
+            pr2.b = pr.A @ xs
+            assert kkt_certificate(pr2, xs, lam, z)["max"] <= 1e-10 + 1e-13 * (1 + np.abs(pr.A.T @ lam).max())
+    assert fast >= 200, fast
+
+
+def test_minnorm_least_squares_kernel() -> None:
+    """The QR kernel gives numpy's minimum-norm least-squares solution, full rank or not."""
+    from forceqp.solvers import reference as ref
+
+    rng = np.random.default_rng(5)
+    for k in range(60):
+        m, n = (6, 7) if k % 2 else (3, 7)
+        A = rng.normal(size=(m, n))
+        nf = int(rng.integers(1, n + 1))
+        cols = rng.choice(n, nf, replace=False)
+        if k % 3 == 0 and nf >= 2:
+            A[:, cols[1]] = 2.5 * A[:, cols[0]]  # dependent free columns
+        if k % 5 == 0:
+            A[-1] = A[0]  # dependent rows
+        r = rng.normal(size=m)
+        p = np.empty(n)
+        wk = np.zeros(ref._bv_size(m, n))
+        iw = np.zeros(4 * n, dtype=np.int64)
+        idx = np.asarray(cols, dtype=np.int64)
+        ref._minnorm_lsq(A, idx, nf, r, p, wk, iw)
+        want = np.linalg.lstsq(A[:, cols], r, rcond=1e-12)[0]
+        np.testing.assert_allclose(p[:nf], want, atol=1e-9 * (1 + np.abs(want).max()))
+
+
+def test_fast_stage1_rank_deficient() -> None:
+    """Rank-deficient A (duplicated and parallel columns, duplicated rows, a zero column):
+    stage 1 reaches lsq_linear's minimum to 1e-9 and the backend returns a compromise in the
+    box with that residual and a certified stage 2."""
+    rng = np.random.default_rng(11)
+    be = ReferenceBackend()
+    for k in range(40):
+        pr = testing.random_infeasible_problem(rng, 3 if k % 2 else 6)
+        A = pr.A.copy()
+        if k % 4 == 0:
+            A[:, 5] = A[:, 2]            # equal columns
+        elif k % 4 == 1:
+            A[:, 6] = -0.5 * A[:, 0]     # parallel columns
+        elif k % 4 == 2:
+            A[-1] = A[0]                 # equal rows, inconsistent right-hand side
+        else:
+            A[:, 3] = 0.0                # zero column
+        b = pr.b.copy()
+        if k % 4 == 2:
+            b[-1] = b[0] + 1.0
+        bad = step_problem(A, b, pr.lb, pr.ub)
+        r_ind = _lsq_residual(A, b, pr.lb, pr.ub)
+        x1, it, _ = _stage1(bad)
+        assert abs(np.linalg.norm(A @ x1 - b) - r_ind) <= 1e-9, (k, r_ind)
+        for sol in (be.solve(bad), least_squares_in_box(bad)):
+            assert np.all(sol.x >= pr.lb) and np.all(sol.x <= pr.ub)
+            assert abs(np.linalg.norm(A @ sol.x - b) - r_ind) <= 1e-9, (k, r_ind)
+            pr2 = copy.copy(bad)
+            pr2.b = A @ sol.x
+            scale = 1 + np.abs(A.T @ sol.y).max()
+            assert kkt_certificate(pr2, sol.x, sol.y, sol.z_box)["max"] <= 1e-10 + 1e-13 * scale
+        if k % 4 == 3:
+            assert sol.x[3] == 0.0  # stage 2: a zero column takes its QP optimum

@@ -38,7 +38,15 @@ lexicographic least-squares compromise of :func:`least_squares_in_box`:
     stage 2:  min ½xᵀPx + qᵀx  s.t.  A x = A x₁, lb ≤ x ≤ ub   (the QP above, feasible)
 
 All minimisers of stage 1 share A x₁ (the projection of b onto the polytope A·box is unique),
-so stage 2 picks the QP-optimal one among them. The step is reported ``infeasible`` when the
+so stage 2 picks the QP-optimal one among them. Stage 1 is an active-set bounded least-
+squares method whose free-set solves are a pivoted Householder QR over a workspace kept by
+the backend (no allocation); within a run of infeasible control steps it starts from the
+previous step's working set and skips the Newton attempt. Stage 2 is tried in closed form
+first (the bound set of x₁ kept, an equality-constrained QP on the inside coordinates plus
+the dual ray −t r, r = b − A x₁), then with the stage-1-determined bounds pinned, each
+accepted only with its KKT certificate and moderate multipliers; degenerate compromises
+(stage 2 ill-conditioned in A x₁) take the legacy path (cold LAPACK-based stage 1, general
+stage 2). The step is reported ``infeasible`` when the
 stage-1 residual exceeds ``feas_tol``; the status is ``optimal`` only when the KKT
 certificate of :func:`kkt_certificate` of the *original* problem holds to ``cert_tol``.
 
@@ -609,38 +617,54 @@ def _bvls(A, b, lb, ub, x, maxit, pat, guess, wk, iw, lapack):
 
 @numba.njit(cache=True, error_model="numpy")
 def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
-    """Stage 2 when the stage-1 point is already its solution (the generic case); True if so.
+    """Stage 2 in closed form when its solution keeps stage 1's bound set; True if certified.
 
     With r = b − A x₁ ≠ 0 the stage-1 optimality g = −Aᵀr (g_i ≥ 0 at lb, ≤ 0 at ub, = 0
     inside) makes every coordinate with g_i ≠ 0 sit at its bound in every stage-1
-    minimiser; when the inside columns A_F have full column rank, x₁ is then the only
-    feasible point of stage 2. Its multipliers: y₀ = the minimum-norm solution of
-    A_Fᵀ y = −(P_F x_F + q_F) (QR of A_F, :func:`_hqr`), then y = y₀ − t r with the
-    smallest t ≥ 0 that gives every bound coordinate the sign its bound requires
-    (z_i = −(P x + q + Aᵀy)_i changes by t A_iᵀr, negative at lb, positive at ub), which
-    is the dual ray of the stage-2 problem. Zero columns take x_i = clip(−q_i/d_i).
-    Accepted only when the KKT certificate of stage 2 (b₂ = A x) holds to ``cert_tol`` +
-    the rounding floor, so a wrong guess costs the general :func:`_stage2`, never
-    accuracy. λ, x, z out (only meaningful on True).
+    minimiser. Guess that stage 2 keeps the bound coordinates W of x₁ where they are and the
+    inside ones F inside: then x_F solves the equality-constrained QP
+    min ½x_Fᵀ P_F x_F + q_Fᵀx_F s.t. A_F x_F = A_F x₁_F, i.e. with Ã = A_F P_F^{-1/2}
+    (QR of Ãᵀ with pivoting, :func:`_hqr`, rank k, Q_k its first k columns):
+
+        x_F = x₁_F − P_F^{-1/2} (I − Q_k Q_kᵀ) c,   c = P_F^{1/2} x₁_F + P_F^{-1/2} q_F,
+
+    (x₁ itself when A_F has full column rank), and a multiplier y₀ of Ãᵀy₀ = −Q_kQ_kᵀc
+    (back substitution on R₁₁); then y = y₀ − t r with the smallest t ≥ 0 that gives every
+    bound coordinate the sign its bound requires (z_i = −(P x + q + Aᵀy)_i changes by
+    t A_iᵀr, negative at lb, positive at ub): the dual ray of the stage-2 problem. Zero
+    columns take x_i = clip(−q_i/d_i). Rejected when x_F leaves the box, when a sign fix
+    would need a (near-)zero g_i (|g_i| < 1e-6 ‖A_i‖‖r‖: stage 1 not determined there),
+    when A x moves off A x₁ beyond rounding, or when the KKT certificate of stage 2
+    (b₂ = A x) exceeds ``cert_tol`` + the rounding floor; the caller then takes the
+    general path, so a wrong guess costs time, never accuracy. λ, x, z out.
     """
     m, n = A.shape
     r = wk[0:m]
-    y0 = wk[m:2 * m]
-    b2 = wk[2 * m:3 * m]
-    cz = wk[3 * m:3 * m + n]
-    o = 3 * m + n
-    B = wk[o:o + m * n].reshape((m, n))
-    o += m * n
-    rd = wk[o:o + n]
-    vn = wk[o + n:o + 2 * n]
-    cf = wk[o + 2 * n:o + 3 * n]
+    b2 = wk[m:2 * m]
+    v = wk[2 * m:3 * m]
+    rd = wk[3 * m:4 * m]
+    vn = wk[4 * m:5 * m]
+    o = 5 * m
+    c = wk[o:o + n]
+    cc = wk[o + n:o + 2 * n]
+    sq = wk[o + 2 * n:o + 3 * n]
+    o += 3 * n
+    B = wk[o:o + m * n].reshape((n, m))
     idx = iw[0:n]
     perm = iw[n:2 * n]
+    rn = 0.0
+    bn = 0.0
     for k in range(m):
         acc = b[k]
+        acc2 = 0.0
         for i in range(n):
             acc -= A[k, i] * x1[i]
+            acc2 += A[k, i] * x1[i]
         r[k] = acc
+        b2[k] = acc2
+        rn += acc * acc
+        bn = max(bn, abs(acc2))
+    rn = math.sqrt(rn)
     nf = 0
     for i in range(n):
         zero = True
@@ -655,29 +679,46 @@ def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
         if lb[i] < x1[i] < ub[i]:
             idx[nf] = i
             nf += 1
-    if nf > m:
-        return False
-    for j in range(nf):
-        col = idx[j]
-        for k in range(m):
-            B[k, j] = A[k, col]
-    rank = _hqr(B, m, nf, perm, rd, vn, y0, False, 1e-8, True)
-    if rank < nf:
-        return False
-    # Rᵀ w = Πᵀ c_F, c = −(d x + q) on F; y₀ = Q [w; 0]
-    for j in range(nf):
-        i = idx[perm[j]]
-        acc = -(d[i] * x[i] + q[i])
-        for l in range(j):
-            acc -= B[l, j] * cf[l]
-        cf[j] = acc / rd[j]
     for k in range(m):
-        y0[k] = cf[k] if k < nf else 0.0
-    _qmul(B, m, nf, vn, y0)
-    rn = 0.0
+        lam[k] = 0.0
+    if nf > 0:
+        for j in range(nf):
+            i = idx[j]
+            s = math.sqrt(d[i])
+            sq[j] = s
+            for k in range(m):
+                B[j, k] = A[k, i] / s
+            c[j] = s * x1[i] + q[i] / s
+            cc[j] = c[j]
+        rank = _hqr(B, nf, m, perm, rd, vn, cc, True, 1e-10, True)
+        # cc = Qᵀc; projection Q_k Q_kᵀ c onto range(Ãᵀ) into cc
+        for j in range(rank, nf):
+            cc[j] = 0.0
+        for k in range(rank):
+            v[k] = cc[k]
+        _qmul(B, nf, rank, vn, cc)
+        for j in range(nf):
+            i = idx[j]
+            xi = x1[i] - (c[j] - cc[j]) / sq[j]
+            if not (lb[i] <= xi <= ub[i]):
+                return False
+            x[i] = xi
+        # [R11 R12] Πᵀy = −(Qᵀc)_k: basic solution
+        for j in range(rank - 1, -1, -1):
+            acc = -v[j]
+            for l in range(j + 1, rank):
+                acc -= B[j, l] * v[l]
+            v[j] = acc / rd[j]
+        for j in range(rank):
+            lam[perm[j]] = v[j]
+    # A x must still be A x₁ (the null-space move is exact up to rounding)
     for k in range(m):
-        rn += r[k] * r[k]
-    rn = math.sqrt(rn)
+        acc = 0.0
+        for i in range(n):
+            acc += A[k, i] * x[i]
+        if abs(acc - b2[k]) > 1e-12 * (1.0 + bn):
+            return False
+        b2[k] = acc
     t = 0.0
     for i in range(n):
         if lb[i] < x[i] < ub[i] or lb[i] == ub[i]:
@@ -686,7 +727,7 @@ def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
         ai = 0.0
         an = 0.0
         for k in range(m):
-            ci -= A[k, i] * y0[k]
+            ci -= A[k, i] * lam[k]
             ai += A[k, i] * r[k]
             an += A[k, i] * A[k, i]
         # a sign fix needs a clearly signed stage-1 gradient (|g_i| ≥ 1e-6 ‖A_i‖‖r‖): a
@@ -702,7 +743,7 @@ def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
                 return False
             t = max(t, -ci / ai)
     for k in range(m):
-        lam[k] = y0[k] - t * r[k]
+        lam[k] -= t * r[k]
     for i in range(n):
         if lb[i] < x[i] < ub[i]:
             z[i] = 0.0
@@ -716,11 +757,6 @@ def _stage2_fast(d, q, A, b, lb, ub, x1, lam, x, z, cert_tol, wk, iw):
         elif x[i] >= ub[i] and x[i] > lb[i]:
             acc = max(acc, 0.0)
         z[i] = acc
-    for k in range(m):
-        acc = 0.0
-        for i in range(n):
-            acc += A[k, i] * x[i]
-        b2[k] = acc
     cert = _cert_d(d, q, A, b2, lb, ub, x, lam, z)
     return cert <= cert_tol + _floor(d, q, A, x, lam)
 
