@@ -145,6 +145,24 @@ class Simulation:
         self.kin = IiwaKinematics()
         self.buffer = StepProblemBuffer(sc.rows, relaxed=relaxed, rho=rho)
         self._fallback = _fallback_solver() if self.backend.is_qp_solver else None
+        if self._fallback is not None:
+            self._warm_up_fallback()
+
+    def _warm_up_fallback(self) -> None:
+        """Run the fallback once on throw-away problems of this run's shape, outside the loop.
+
+        Its compiled kernels are loaded on first use; without this the first infeasible step
+        of a run pays that (tens of ms, a missed deadline).
+        """
+        scratch = StepProblemBuffer(self.buffer.rows, self.buffer.n, self.buffer.relaxed,
+                                    self.buffer.rho)
+        n, rows = self.buffer.n, self.buffer.rows
+        J = np.zeros((rows, n))
+        J[:, :rows] = np.eye(rows)
+        J[0, -1] = 1.0
+        box = np.ones(n)
+        for b in (np.full(rows, 0.5), np.full(rows, 10.0)):  # feasible, then infeasible
+            self._fallback(scratch.update(J, b, -box, box))
 
     def run(self, observer: Observer | None = None,
             progress: Callable[[int, int], None] | None = None, progress_every: int = 500):
