@@ -49,6 +49,7 @@ import hashlib
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from concurrent.futures.process import BrokenProcessPool
@@ -523,8 +524,10 @@ class SweepResult:
 def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], out: str | Path, *,
               duration: float | None = None, seed: int = 0, jobs: int | None = None,
               scheduler: str | None = None, profile: str = "default", quiet: bool = True,
-              accuracy: bool = False, task_fn: Callable[[SweepTask], dict[str, Any]] = run_task) -> SweepResult:
-    """Run a Monte Carlo sweep and write ``out/sweep.csv`` and ``out/robustness.csv``.
+              accuracy: bool = False, task_fn: Callable[[SweepTask], dict[str, Any]] = run_task,
+              command: str | None = None) -> SweepResult:
+    """Run a Monte Carlo sweep; write ``out/sweep.csv``, ``out/robustness.csv`` and
+    ``out/READING.md`` (the generated reading, :mod:`forceqp.robustness_report`).
 
     Args:
         scenario: a Scenario, shipped name or TOML path.
@@ -537,6 +540,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
             (:class:`forceqp.accuracy.AccuracyObserver`; it about doubles the cost). Without
             it the columns sol_err_median, sol_err_max and obj_gap_median are NaN.
         task_fn: the per-task function (a picklable top-level function; tests inject faults).
+        command: the command line to quote in READING.md (default: rebuilt from the arguments).
 
     Raises:
         ScenarioError, UnknownSolverError, SettingError, OutputError (nothing written then).
@@ -560,6 +564,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     out = Path(out)
     _prepare_out(out)
 
+    t_start = time.monotonic()
     fp = _fingerprint(sc, seed, profile, accuracy)
     tasks = [SweepTask(sc, smp, name, profile, fp, bool(accuracy))
              for smp in draw_samples(sc, int(samples), int(seed)) for name in solvers]
@@ -585,6 +590,19 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     rob = robustness_table(sweep)
     write_atomic(out / "sweep.csv", sweep.to_csv(index=False))
     write_atomic(out / "robustness.csv", rob.to_csv(index=False))
+    from .bench import cpu_model
+    from .robustness_report import reading
+
+    if command is None:
+        command = (f"forceqp sweep {scenario if isinstance(scenario, str) else sc.name} "
+                   f"--samples {samples} --solvers {' '.join(solvers)}"
+                   + (f" --duration {duration:g}" if duration is not None else "")
+                   + f" --seed {seed} --profile {profile} --out {out}")
+    wall = time.monotonic() - t_start if todo else None
+    write_atomic(out / "READING.md", reading(
+        sweep, rob, command=command, scenario=sc.name, duration=sc.duration,
+        force_max=FORCE_RMSE_MAX_N, pos_max=POS_RMSE_MAX_M, limit_tol=LIMIT_TOL, wall_s=wall,
+        machine=f"{cpu_model()}, {os.cpu_count()} cores" + (f", {jobs} jobs" if jobs else "")))
     return SweepResult(sweep, rob, ran=len(todo), reused=len(tasks) - len(todo))
 
 
@@ -630,7 +648,9 @@ def cmd(args: argparse.Namespace) -> int:
         res = run_sweep(args.scenario, args.samples, args.solvers, args.out,
                         duration=args.duration, seed=args.seed, jobs=args.jobs,
                         scheduler=args.scheduler, profile=args.profile, quiet=args.quiet,
-                        accuracy=args.accuracy)
+                        accuracy=args.accuracy,
+                        command="forceqp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+                        if Path(sys.argv[0]).name == "forceqp" else None)
     except ForceQPError as exc:
         print(f"forceqp: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

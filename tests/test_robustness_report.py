@@ -1,0 +1,41 @@
+"""The generated reading of a sweep states the numbers of its rows."""
+
+import numpy as np
+import pandas as pd
+
+from forceqp.robustness_report import criteria, reading
+from forceqp.sweep import robustness_table
+
+
+def synthetic_sweep():
+    rows = []
+    for i, kp in enumerate([1000.0, 4500.0, 4600.0, 20000.0]):
+        for solver in ("reference", "pjmi"):
+            ok = solver == "reference" and 4000 <= kp < 5000
+            rows.append({
+                "sample": i, "seed": i, "solver": solver, "stiffness_true": kp, "steps": 1000,
+                "force_rmse_n": 0.5 if ok else 5.0,
+                "pos_rmse_m": 1e-6 if solver == "reference" else (np.nan if kp > 1e4 else 1e-6),
+                "max_angle_violation_rad": 0.0,
+                "max_velocity_violation_rad_s": 0.0 if solver == "reference" else 3.0,
+                "infeasible_steps": 7 if solver == "reference" else 0, "fallback_steps": 7,
+                "diverged": int(solver == "pjmi" and kp > 1e4), "success": int(ok), "error": "",
+            })
+    return pd.DataFrame(rows)
+
+
+def test_criteria_and_reading_numbers():
+    sweep = synthetic_sweep()
+    fails = criteria(sweep, 1.0, 2e-3, 1e-6)
+    ref = sweep["solver"] == "reference"
+    assert fails[ref]["force"].sum() == 2 and fails[~ref]["bounds"].sum() == 4
+    assert fails[~ref]["diverged"].sum() == 1
+    for col in ("pos_err_max_m", "ori_rmse_rad", "force_err_max_n", "settle_time_s"):
+        sweep[col] = 0.0
+    rob = robustness_table(sweep)
+    text = reading(sweep, rob, command="forceqp sweep x", scenario="circle", duration=10.0,
+                   force_max=1.0, pos_max=2e-3, limit_tol=1e-6, wall_s=12.0, machine="m")
+    assert "| reference | 2/4 |" in text and "| pjmi | 0/4 |" in text
+    assert "its successes have k_p in 4500–4600 N/m" in text
+    assert "1 runs diverge, all with k_p ≥ 20000 N/m" in text
+    assert "12 s wall on m" in text
