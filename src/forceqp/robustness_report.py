@@ -135,8 +135,8 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
         if nd:
             dv = g[f["diverged"].to_numpy()]
             parts.append(f"{nd} runs diverge, all with k_p ≥ {dv['stiffness_true'].min():.0f} N/m, "
-                         f"after {int(dv['steps'].min())}–{int(dv['steps'].max())} steps.")
-        lines.append(" ".join(parts).rstrip(";") + ".")
+                         f"after {int(dv['steps'].min())}–{int(dv['steps'].max())} steps")
+        lines.append(" ".join(parts).rstrip(";.") + ".")
     lines += [
         "",
         "## Why",
