@@ -35,7 +35,7 @@ from numba import njit
 from . import solvers
 from .adaptation import ForceAdaptation, LengthAdaptation
 from .admittance import AdmittanceReference
-from .bounds import _escape_box
+from .bounds import _escape_box, escape_velocity_bounds
 from .contact import ForceSensor, Surface, penetration_and_rate
 from .problem import RELAXED_RHO, StepProblemBuffer
 from .robot import IiwaKinematics
@@ -47,6 +47,8 @@ from .trajectory import ForceProfile, Path
 #: observer(k, problem, solution, omega_applied, fallback) — called after each timed step.
 Observer = Callable[[int, Any, StepSolution, np.ndarray, int], None]
 STEP_US = COL["step_us"]
+#: Steps of the run replayed (and discarded) before it, to load every code path they take.
+WARMUP_STEPS = 50
 #: A joint angle beyond this (rad) counts as divergence.
 DIVERGENCE_RAD = 1.0e3
 
@@ -145,31 +147,52 @@ class Simulation:
         self.kin = IiwaKinematics()
         self.buffer = StepProblemBuffer(sc.rows, relaxed=relaxed, rho=rho)
         self._fallback = _fallback_solver() if self.backend.is_qp_solver else None
-        if self._fallback is not None:
-            self._warm_up_fallback()
+        self._warmup_setup_ns = self._warm_up()
 
-    def _warm_up_fallback(self) -> None:
-        """Run the fallback once on throw-away problems of this run's shape, outside the loop.
+    def _warm_up(self) -> int:
+        """Solve a few throw-away problems of this run's shape before the loop; return the
+        backend setup time it spent (ns).
 
-        Its compiled kernels are loaded on first use; without this the first infeasible step
-        of a run pays that (tens of ms, a missed deadline).
+        Compiled kernels (forceqp's own, and some solvers') are loaded on first use, and a
+        solver that branches on the problem (feasible, active bounds, infeasible) loads each
+        branch's code the first time it takes it: without this the first steps of a run pay
+        tens of milliseconds — missed deadlines that say nothing about the solver. The
+        problems are J(θ0, â0) with a right-hand side reachable inside the box, one that needs
+        joints on their bounds, and an unreachable one, then the run's own first
+        :data:`WARMUP_STEPS` steps; the backend is reset afterwards.
         """
-        scratch = StepProblemBuffer(self.buffer.rows, self.buffer.n, self.buffer.relaxed,
-                                    self.buffer.rho)
-        n, rows = self.buffer.n, self.buffer.rows
-        J = np.zeros((rows, n))
-        J[:, :rows] = np.eye(rows)
-        J[0, -1] = 1.0
-        box = np.ones(n)
-        for b in (np.full(rows, 0.5), np.full(rows, 10.0)):  # feasible, then infeasible
-            self._fallback(scratch.update(J, b, -box, box))
+        sc, buf = self.scenario, self.buffer
+        scratch = StepProblemBuffer(buf.rows, buf.n, buf.relaxed, buf.rho)
+        theta0 = sc.robot.theta0.astype(float)
+        self.kin.update(theta0)
+        J = self.kin.jacobian_at(sc.robot.lengths_estimate, buf.rows)
+        lb, ub = escape_velocity_bounds(theta0, sc.robot.theta_min, sc.robot.theta_max,
+                                        sc.robot.dtheta_min, sc.robot.dtheta_max,
+                                        sc.controller.alpha)
+        w_in = 0.5 * (lb + ub) + 0.05 * (ub - lb)
+        w_edge = np.where(np.arange(buf.n) % 2 == 0, ub, lb)
+        rhs = (J @ w_in, J @ w_edge, 50.0 * np.ones(buf.rows) + J @ (3.0 * ub))
+        setup_ns = 0
+        for b in rhs:
+            problem = scratch.update(J, b, lb, ub)
+            try:
+                setup_ns += self.backend.solve(problem).setup_ns
+            except Exception:  # the loop records backend errors; the warm-up must not raise
+                pass
+            if self._fallback is not None:
+                self._fallback(problem)
+        # and the run's own first steps (the approach and its infeasible steps), discarded
+        first = self._run(None, None, 0, max_steps=min(WARMUP_STEPS, self.scenario.steps))
+        self.backend.reset()
+        return setup_ns + int(first.attrs["setup_us"] * 1e3)
 
     def run(self, observer: Observer | None = None,
             progress: Callable[[int, int], None] | None = None, progress_every: int = 500):
         """Run the loop from the scenario's initial state; return the trace DataFrame.
 
         ``trace.attrs`` holds ``scenario``, ``solver``, ``profile``, ``relaxed``, ``dt``,
-        ``diverged``, ``setup_us`` (backend setup time summed) and ``settings``.
+        ``diverged``, ``setup_us`` (backend setup time summed, the warm-up before the loop
+        included) and ``settings``.
 
         Python's cyclic garbage collector is paused during the loop (the step allocates no
         cycles; a full collection can take milliseconds, i.e. a missed 1 kHz deadline) and
@@ -183,12 +206,12 @@ class Simulation:
             if was_enabled:
                 gc.enable()
 
-    def _run(self, observer, progress, progress_every):
+    def _run(self, observer, progress, progress_every, max_steps=None):
         sc = self.scenario
         rb, sf, ct = sc.robot, sc.surface, sc.controller
         kin, backend, buf = self.kin, self.backend, self.buffer
         backend.reset()
-        n, rows, dt, steps = 7, sc.rows, sc.dt, sc.steps
+        n, rows, dt, steps = 7, sc.rows, sc.dt, sc.steps if max_steps is None else max_steps
         a_true = rb.lengths.copy()
         surface = Surface(sf, sc.faults)
         sensor = ForceSensor(sc.faults)
@@ -216,7 +239,7 @@ class Simulation:
         J = np.zeros((rows, n))
         trace = TraceBuffer(steps)
         data = trace.data
-        setup_ns = 0
+        setup_ns = 0 if max_steps is not None else self._warmup_setup_ns
         diverged = False
         optimal = Status.OPTIMAL
 
