@@ -103,3 +103,21 @@ def test_tilted_plane_circle():
     ferr = np.abs(trace["force_true_n"] - trace["force_d_n"]).to_numpy()[steady]
     assert ferr.max() < 3.0 and trace["force_true_n"].to_numpy()[steady].min() > 15.0
     assert_no_limit_violation(trace)
+
+
+def test_printed_eta_with_the_rnn_drives_kd_to_its_floor_not_below():
+    """NOTES.md: with the chapter's printed η (commanded rate) and the lagging RNN, K̂d is
+    driven towards 0 after contact; the projection keeps it at its range floor and the run
+    goes on (the measured η, the default, keeps K̂d in a sane band)."""
+    import dataclasses
+
+    base = load_scenario("circle")
+    printed = dataclasses.replace(base, duration=2.0,
+                                  controller=dataclasses.replace(base.controller, eta="printed"))
+    tr = forceqp.simulate(printed, solver="rnn")
+    floor = base.controller.damping_range[0]
+    assert not tr.attrs["diverged"] and len(tr) == 2000
+    assert tr["kd_hat"].min() == floor
+    assert np.isfinite(tr["force_true_n"]).all()
+    measured = forceqp.simulate(base, solver="rnn", duration=2.0)
+    assert measured["kd_hat"].min() > 5.0
