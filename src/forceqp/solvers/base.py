@@ -90,6 +90,22 @@ def residuals(A: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: n
 
 
 @njit(cache=True)
+def positive_diagonal(P: np.ndarray, d: np.ndarray) -> bool:
+    """d ← diag(P); False unless P is diagonal with finite positive entries (the step QP's P)."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            v = P[i, j]
+            if i == j:
+                if not (v > 0.0 and v < np.inf):
+                    return False
+                d[i] = v
+            elif v != 0.0:
+                return False
+    return True
+
+
+@njit(cache=True)
 def data_defect(P: np.ndarray, q: np.ndarray, A: np.ndarray, b: np.ndarray, lb: np.ndarray,
                 ub: np.ndarray) -> int:
     """0 if P, q, A, b are finite and lb, ub have no NaN; else 1 (P/q), 2 (A/b), 3 (bounds)."""

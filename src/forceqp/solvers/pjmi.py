@@ -45,7 +45,7 @@ import qpsolvers
 from numba import njit
 
 from ..errors import SettingError
-from .base import Backend, StepSolution, Status
+from .base import Backend, StepSolution, Status, positive_diagonal
 
 _OK, _BAD_DATA, _BAD_P, _BAD_BOX, _NOT_FINITE = 0, 1, 2, 3, 4
 _MESSAGES = {
@@ -98,18 +98,13 @@ def _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs):  # pragma: no cover - c
     """x = x₀ + P^{-1/2} B⁺ (b − A x₀), y = −U S⁻² Uᵀ (b − A x₀); returns a code."""
     n = P.shape[0]
     m = A.shape[0]
+    if not positive_diagonal(P, sinv):
+        return _BAD_P
     for i in range(n):
-        for j in range(n):
-            v = P[i, j]
-            if i == j:
-                if not (v > 0.0 and v < np.inf):
-                    return _BAD_P
-            elif v != 0.0:
-                return _BAD_P
         if not math.isfinite(q[i]):
             return _BAD_DATA
-        sinv[i] = 1.0 / math.sqrt(P[i, i])
-        x0[i] = -q[i] / P[i, i]
+        x0[i] = -q[i] / sinv[i]
+        sinv[i] = 1.0 / math.sqrt(sinv[i])
     for k in range(m):
         if not math.isfinite(b[k]):
             return _BAD_DATA

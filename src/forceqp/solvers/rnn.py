@@ -112,7 +112,7 @@ import qpsolvers
 from numba import njit
 
 from ..errors import SettingError
-from .base import Backend, StepSolution, Status
+from .base import Backend, StepSolution, Status, positive_diagonal
 
 #: Default sub-step as a fraction of ε: h = ε/80 (module docstring: closed-loop convergence).
 H_OVER_EPS = 1.0 / 80.0
@@ -142,15 +142,10 @@ def _prepare(P, q, A, b, lb, ub, dinv, qh):  # pragma: no cover - compiled
     """Validate the data; dinv = D⁻¹ = 2/diag(P), qh = q/2. Returns a code."""
     n = P.shape[0]
     m = A.shape[0]
+    if not positive_diagonal(P, dinv):
+        return _BAD_P
     for i in range(n):
-        for j in range(n):
-            v = P[i, j]
-            if i == j:
-                if not (v > 0.0 and v < np.inf):
-                    return _BAD_P
-                dinv[i] = 2.0 / v
-            elif v != 0.0:
-                return _BAD_P
+        dinv[i] = 2.0 / dinv[i]
         if not math.isfinite(q[i]):
             return _BAD_DATA
         qh[i] = 0.5 * q[i]
