@@ -17,7 +17,6 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import forceqp

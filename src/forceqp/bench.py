@@ -28,7 +28,6 @@ progress bar on stderr.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import dataclasses
 import datetime as _dt
 import hashlib
 import math
@@ -45,7 +44,7 @@ from typing import Any, Callable, Mapping, Sequence, TextIO
 import numpy as np
 
 from . import io as fio
-from .errors import ForceQPError, OutputError
+from .errors import ForceQPError
 
 #: The default matrix (the five shipped scenarios are listed at run time).
 DEFAULT_SOLVERS: tuple[str, ...] = ("rnn", "osqp", "proxqp", "clarabel", "pjmi", "reference")

@@ -53,13 +53,12 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ForceQPError, OutputError
+from .errors import ForceQPError
 
 FORMAT_VERSION = 1
 #: Array names every export file holds (besides the scalar metadata).

@@ -40,7 +40,8 @@ from .contact import ForceSensor, Surface, penetration_and_rate
 from .problem import RELAXED_RHO, StepProblemBuffer
 from .robot import IiwaKinematics
 from .scenario import Scenario, load_scenario
-from .solvers.base import Backend, StepSolution, Status, residuals
+from .solvers.base import Backend, StepSolution, Status
+from .solvers.check import residuals
 from .trace import COL, COLUMNS, STATUS_CODE, TraceBuffer
 from .trajectory import ForceProfile, Path
 

@@ -72,24 +72,6 @@ class StepSolution:
 
 
 @njit(cache=True)
-def residuals(A: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray):
-    """(‖A x − b‖∞, max(0, lb − x, x − ub)∞) in one pass; (inf, inf) when x is not finite."""
-    for i in range(x.shape[0]):
-        if not np.isfinite(x[i]):
-            return np.inf, np.inf
-    eq = 0.0
-    for r in range(A.shape[0]):
-        acc = -b[r]
-        for c in range(A.shape[1]):
-            acc += A[r, c] * x[c]
-        eq = max(eq, abs(acc))
-    box = 0.0
-    for i in range(x.shape[0]):
-        box = max(box, lb[i] - x[i], x[i] - ub[i])
-    return eq, box
-
-
-@njit(cache=True)
 def positive_diagonal(P: np.ndarray, d: np.ndarray) -> bool:
     """d ← diag(P); False unless P is diagonal with finite positive entries (the step QP's P)."""
     n = P.shape[0]

@@ -57,7 +57,8 @@ import numpy as np
 import qpsolvers
 
 from ..errors import SettingError
-from .base import Backend, StepSolution, Status, data_defect, residuals
+from .base import Backend, StepSolution, Status, data_defect
+from .check import residuals
 
 # ---------------------------------------------------------------------------------------
 # Helpers shared by the QP backends
