@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from forceqp.simulator import simulate
+from forceqp.loop import simulate
 
 SCENARIO = "rhodonea"
 DEADLINE_US = 1000.0

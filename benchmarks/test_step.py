@@ -13,7 +13,7 @@ Per-step times come from the observer, which the loop calls once per step at the
 calls (the whole step, trace row and integration included; the observer's own cost, a clock
 read and a store, is included too). Each backend is wrapped in :class:`TimedBackend`, which
 times ``backend.solve()``; *loop* = period − that call, i.e. everything but the solver call.
-``trace step_us`` is the loop's own timing of a step (see :mod:`forceqp.simulator`; it stops
+``trace step_us`` is the loop's own timing of a step (see :mod:`forceqp.loop.simulator`; it stops
 before the observer call and the integration θ ← θ + dt ω).
 pytest-benchmark times the whole ``Simulation.run`` (DataFrame included).
 """
@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from forceqp import solvers
-from forceqp.simulator import Simulation
+from forceqp.loop import Simulation
 from forceqp.solvers.base import Backend, StepSolution, Status
 
 SCENARIO = "circle"

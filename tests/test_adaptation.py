@@ -62,7 +62,7 @@ def test_projection_keeps_estimates_positive():
 
 
 def test_length_law_decreases_v2_and_converges_when_exciting():
-    from forceqp.robot import IiwaKinematics
+    from forceqp.robots import IiwaKinematics
 
     kin = IiwaKinematics()
     rng = np.random.default_rng(1)
@@ -85,7 +85,7 @@ def test_length_law_decreases_v2_and_converges_when_exciting():
 
 
 def test_length_law_stable_with_huge_gain():
-    from forceqp.robot import IiwaKinematics
+    from forceqp.robots import IiwaKinematics
 
     kin = IiwaKinematics()
     a_true = np.array([0.36, 0.42, 0.40, 0.26])

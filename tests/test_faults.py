@@ -252,7 +252,7 @@ def singular_start(d: dict) -> dict:
 
 
 def test_singular_start_is_singular():
-    from forceqp.robot import IiwaKinematics
+    from forceqp.robots import IiwaKinematics
 
     J = IiwaKinematics().jacobian(np.zeros(7), np.array([0.36, 0.42, 0.40, 0.26]))
     assert np.linalg.matrix_rank(J, tol=1e-9) == 3

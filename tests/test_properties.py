@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from forceqp import solvers
 from forceqp.bounds import escape_velocity_bounds
 from forceqp.problem import RELAXED_RHO, StepProblemBuffer, step_problem
-from forceqp.robot import IiwaKinematics
+from forceqp.robots import IiwaKinematics
 from forceqp.solvers.base import Status, box_violation, eq_residual
 
 TRUE_LENGTHS = np.array([0.36, 0.42, 0.40, 0.26])

@@ -24,7 +24,7 @@ import pytest
 from forceqp import solvers
 from forceqp.errors import SettingError
 from forceqp.problem import StepProblemBuffer, step_problem
-from forceqp.robot import IiwaKinematics
+from forceqp.robots import IiwaKinematics
 from forceqp.solvers import CHECK_TOL, Status, box_violation, eq_residual
 from forceqp.testing import (
     TRUE_LENGTHS,

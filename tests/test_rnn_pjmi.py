@@ -15,7 +15,7 @@ import qpsolvers
 from forceqp import solvers
 from forceqp.errors import SettingError
 from forceqp.problem import StepProblemBuffer, step_problem
-from forceqp.robot import IiwaKinematics
+from forceqp.robots import IiwaKinematics
 from forceqp.solvers import Status
 from forceqp.testing import (
     TRUE_LENGTHS,

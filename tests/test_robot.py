@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from forceqp.robot import IiwaKinematics, build_model
+from forceqp.robots.iiwa_dh import IiwaKinematics, build_model
 
 TRUE = np.array([0.36, 0.42, 0.40, 0.26])
 ALPHA = [-np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, 0.0]

@@ -11,12 +11,12 @@ from . import solvers
 from .errors import (ForceQPError, OutputError, ScenarioError, SettingError,
                      SolverUnavailableError, UnknownSolverError)
 from .scenario import Scenario, load_scenario, scenario_from_dict, shipped_scenarios
-from .simulator import Simulation, simulate
+from .loop import Controller, Simulation, simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "__version__", "solvers", "simulate", "Simulation", "Scenario", "load_scenario",
+    "__version__", "solvers", "simulate", "Simulation", "Controller", "Scenario", "load_scenario",
     "scenario_from_dict", "shipped_scenarios", "ForceQPError", "ScenarioError", "SettingError",
     "UnknownSolverError", "SolverUnavailableError", "OutputError",
 ]

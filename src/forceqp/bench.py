@@ -1,6 +1,6 @@
 """The benchmark matrix: scenarios × backends × profiles, one independent *cell* each.
 
-A cell runs one closed loop (:class:`forceqp.simulator.Simulation`) with an
+A cell runs one closed loop (:class:`forceqp.loop.Simulation`) with an
 :class:`~forceqp.accuracy.AccuracyObserver` (accuracy against ``reference`` on every step,
 outside the timed step) and writes, into its own folder ``DIR/<scenario>/<solver>/``
 (``<solver>@<profile>`` for a profile other than ``default``; ``:`` in a solver name becomes
@@ -147,7 +147,7 @@ def run_cell(cell: Cell, out_dir: str | os.PathLike,
     from . import metrics
     from .accuracy import AccuracyObserver
     from .scenario import load_scenario
-    from .simulator import Simulation
+    from .loop import Simulation
 
     t_start = time.perf_counter()
     sc = load_scenario(cell.scenario).with_overrides(duration=cell.duration, dt=cell.dt)

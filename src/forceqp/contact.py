@@ -21,7 +21,6 @@ import math
 import numpy as np
 from numba import njit
 
-from .scenario import FaultSpec, SurfaceSpec
 
 
 @njit(cache=True)
@@ -41,17 +40,24 @@ def contact_force(s: float, sdot: float, stiffness: float, damping: float) -> fl
 
 
 class Surface:
-    """The true surface: geometry, stiffness k_p and damping k_d (with their fault events)."""
+    """The true surface: a plane through ``point`` with unit ``normal``, stiffness k_p (N/m) and
+    damping k_d (N·s/m), and its world-side fault events.
 
-    def __init__(self, spec: SurfaceSpec, faults: FaultSpec | None = None) -> None:
-        self.point = np.asarray(spec.point, float)
-        self.normal = np.asarray(spec.normal, float)
+    Events (a time of −1 means never): at ``contact_loss_time`` the plane moves away along its
+    normal by ``contact_loss_distance`` (m); from ``stiffness_jump_time`` on, k_p is multiplied
+    by ``stiffness_jump_factor``.
+    """
+
+    def __init__(self, point: np.ndarray, normal: np.ndarray, stiffness: float, damping: float,
+                 contact_loss_time: float = -1.0, contact_loss_distance: float = 0.05,
+                 stiffness_jump_time: float = -1.0, stiffness_jump_factor: float = 4.0) -> None:
+        self.point = np.asarray(point, float)
+        self.normal = np.asarray(normal, float)
         self.offset = float(self.normal @ self.point)  # n·p₀
-        self.stiffness = float(spec.stiffness)
-        self.damping = float(spec.damping)
-        f = faults or FaultSpec()
-        self._loss_t, self._loss_d = f.contact_loss_time, f.contact_loss_distance
-        self._jump_t, self._jump_k = f.stiffness_jump_time, f.stiffness_jump_factor
+        self.stiffness = float(stiffness)
+        self.damping = float(damping)
+        self._loss_t, self._loss_d = float(contact_loss_time), float(contact_loss_distance)
+        self._jump_t, self._jump_k = float(stiffness_jump_time), float(stiffness_jump_factor)
 
     def offset_at(self, t: float) -> float:
         """n·p₀(t): p₀ moves by −distance·n after a contact-loss fault."""
@@ -75,14 +81,20 @@ class Surface:
 
 
 class ForceSensor:
-    """Measured normal force: F_meas = F + bias + noise, NaN during a dropout window."""
+    """Measured normal force: F_meas = F + bias + noise (Gaussian, σ = ``noise_std``, seeded),
+    NaN during the dropout window [dropout_start, dropout_start + dropout_duration)."""
 
-    def __init__(self, faults: FaultSpec | None = None) -> None:
-        f = faults or FaultSpec()
-        self.noise_std = f.force_noise_std
-        self.bias = f.force_bias
-        self._drop = (f.dropout_start, f.dropout_start + f.dropout_duration)
-        self._rng = np.random.default_rng(f.seed)
+    def __init__(self, noise_std: float = 0.0, bias: float = 0.0, dropout_start: float = -1.0,
+                 dropout_duration: float = 0.0, seed: int = 0) -> None:
+        self.noise_std = float(noise_std)
+        self.bias = float(bias)
+        self._drop = (float(dropout_start), float(dropout_start) + float(dropout_duration))
+        self.seed = seed
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the noise sequence from the seed."""
+        self._rng = np.random.default_rng(self.seed)
 
     def measure(self, force_true: float, t: float) -> float:
         if self._drop[0] >= 0.0 and self._drop[0] <= t < self._drop[1]:

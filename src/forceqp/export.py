@@ -82,7 +82,7 @@ def record_problems(scenario: Any, duration: float | None = None, solver: str = 
     """
     from . import solvers
     from .scenario import load_scenario
-    from .simulator import Simulation
+    from .loop import Simulation
     from .solvers.base import Status
 
     sc = load_scenario(scenario).with_overrides(duration=duration, dt=dt)

@@ -33,7 +33,7 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
 * peak_qdot_norm = max_k ‖ω_k‖₂; kp_hat_final, kd_hat_final = the last step's estimates;
   lengths_err_final_m = ‖â_final − a_true‖∞.
 
-:func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with :mod:`forceqp.robot`.
+:func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with :mod:`forceqp.robots`.
 """
 
 from __future__ import annotations
@@ -277,13 +277,13 @@ def read_summary(path: Any):
 def regressor_error(trace: Any, lengths: Sequence[float]) -> np.ndarray:
     """‖Y(θ_k, ω_{k−1}) â_k − ẋ_k‖² per step (m²/s²), the quantity of Fig. 3.5g / 3.9g.
 
-    Recomputed with :mod:`forceqp.robot` from the trace's θ_k, ω_{k−1} (ω_{−1} = 0, the
+    Recomputed with :mod:`forceqp.robots` from the trace's θ_k, ω_{k−1} (ω_{−1} = 0, the
     loop's convention: the velocity sensed at step k is the one held over the previous
     period) and â_k (the estimate after step k's update): since ẋ_k = J(θ_k, a) ω_{k−1} =
     Y(θ_k, ω_{k−1}) a exactly (position linear in the lengths, eq. 3.3),
     Y â_k − ẋ_k = Y(θ_k, ω_{k−1})(â_k − a). Not a finite difference of x.
     """
-    from .robot import IiwaKinematics
+    from .robots import IiwaKinematics
 
     theta = np.column_stack([np.asarray(trace[c], float) for c in _THETA])
     omega = np.column_stack([np.asarray(trace[c], float) for c in _DTHETA])

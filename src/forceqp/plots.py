@@ -9,7 +9,7 @@ Per scenario, one PNG ``figures/<scenario>.png`` with the chapter's panels (Figs
     (g) â (true lengths dotted)                          (h) ‖Yâ − ẋ‖² (log)
     (i) ‖ω‖² (log), the objective of (3.10)
 
-‖Yâ − ẋ‖² is recomputed from the trace with :mod:`forceqp.robot` (``derived.csv``, see
+‖Yâ − ẋ‖² is recomputed from the trace with :mod:`forceqp.robots` (``derived.csv``, see
 :func:`forceqp.metrics.regressor_error`), not a finite difference.
 
 Plus ``figures/comparison.png`` for the matrix: (a) the distribution of the per-step solve

@@ -15,12 +15,14 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
-from pathlib import Path
+import pathlib
 from typing import Any, Mapping
 
 import numpy as np
 
 from .errors import ScenarioError
+from .trajectory import (CirclePath, ConstantForce, ForceProfile, Path, PointsPath, RhodoneaPath,
+                         SineForce)
 
 UNIT_TOL = 1e-9
 TASKS = ("pose", "position")
@@ -48,20 +50,6 @@ class SurfaceSpec:
     damping: float
     stiffness_estimate: float
     damping_estimate: float
-
-
-@dataclass(frozen=True)
-class PathSpec:
-    """Desired path; ``params`` holds the type's keys as floats / arrays."""
-
-    type: str
-    params: Mapping[str, Any]
-
-
-@dataclass(frozen=True)
-class ForceSpec:
-    type: str
-    params: Mapping[str, float]
 
 
 @dataclass(frozen=True)
@@ -115,8 +103,8 @@ class Scenario:
     task: str
     robot: RobotSpec
     surface: SurfaceSpec
-    path: PathSpec
-    force: ForceSpec
+    path: Path
+    force: ForceProfile
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     faults: FaultSpec = field(default_factory=FaultSpec)
     description: str = ""
@@ -135,9 +123,7 @@ class Scenario:
 
     def segment_starts(self) -> np.ndarray:
         """Start times of the path's segments (target switches for "points", else [0])."""
-        if self.path.type == "points":
-            return np.asarray(self.path.params["times"], float)
-        return np.array([0.0])
+        return self.path.segment_starts()
 
     def with_overrides(self, duration: float | None = None, dt: float | None = None) -> "Scenario":
         """The same scenario with another duration and/or dt (validated)."""
@@ -304,11 +290,10 @@ def _in_plane_axes(r: _Reader, normal: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return u, v
 
 
-def _parse_path(top: _Reader, surface: SurfaceSpec) -> PathSpec:
+def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
     r = _table(top, "path", True)
     assert r is not None
     kind = r.string("type", choices=PATH_TYPES)
-    params: dict[str, Any] = {}
     if kind == "points":
         pts = r.matrix("points", 3)
         times = r.vector("times", len(pts))
@@ -318,34 +303,34 @@ def _parse_path(top: _Reader, surface: SurfaceSpec) -> PathSpec:
             raise r.err("times", f"must start at 0.0, got {times[0]}")
         for i, p in enumerate(pts):
             _on_plane(r, f"points[{i}]", p, surface.point, surface.normal)
-        params.update(points=pts, times=times)
+        path: Path = PointsPath(points=pts, times=times)
     else:
         center = r.vector("center", 3)
         _on_plane(r, "center", center, surface.point, surface.normal)
         omega = r.number("omega")
         u, v = _in_plane_axes(r, surface.normal)
-        params.update(center=center, omega=omega, u=u, v=v)
         if kind == "circle":
-            params["radius"] = r.number("radius", positive=True)
+            path = CirclePath(center=center, radius=r.number("radius", positive=True), omega=omega,
+                              u=u, v=v)
         else:
-            params["amplitude_u"] = r.number("amplitude_u")
-            params["amplitude_v"] = r.number("amplitude_v")
-            params["petals_k"] = r.number("petals_k", positive=True)
+            path = RhodoneaPath(center=center, amplitude_u=r.number("amplitude_u"),
+                                amplitude_v=r.number("amplitude_v"), omega=omega,
+                                petals_k=r.number("petals_k", positive=True), u=u, v=v)
     r.finish()
-    return PathSpec(kind, params)
+    return path
 
 
-def _parse_force(top: _Reader) -> ForceSpec:
+def _parse_force(top: _Reader) -> ForceProfile:
     r = _table(top, "force", True)
     assert r is not None
     kind = r.string("type", choices=FORCE_TYPES)
     if kind == "constant":
-        params = {"value": r.number("value", nonneg=True)}
+        force: ForceProfile = ConstantForce(value=r.number("value", nonneg=True))
     else:
-        params = {"offset": r.number("offset"), "amplitude": r.number("amplitude"),
-                  "omega": r.number("omega")}
+        force = SineForce(offset=r.number("offset"), amplitude=r.number("amplitude"),
+                          omega=r.number("omega"))
     r.finish()
-    return ForceSpec(kind, params)
+    return force
 
 
 def _parse_controller(top: _Reader) -> ControllerSpec:
@@ -471,7 +456,7 @@ def _load_text(text: str, source: str) -> Scenario:
     return scenario_from_dict(data, source)
 
 
-def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
+def load_scenario(name_or_path: str | pathlib.Path | Scenario) -> Scenario:
     """Load a shipped scenario by name (``"circle"``) or a TOML file by path.
 
     A string that names an existing file, or ends in ``.toml``, is a path; anything else is
@@ -480,7 +465,7 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
     if isinstance(name_or_path, Scenario):
         return name_or_path
     s = str(name_or_path)
-    p = Path(s)
+    p = pathlib.Path(s)
     if p.is_file() or s.endswith(".toml") or "/" in s:
         if not p.is_file():
             raise ScenarioError(s, "", "no such scenario file")

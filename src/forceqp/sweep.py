@@ -223,7 +223,7 @@ def error_row(task: SweepTask, message: str) -> dict[str, Any]:
 def run_task(task: SweepTask) -> dict[str, Any]:
     """Run one (sample, solver) and return its sweep.csv row. Never raises on a failed run:
     any exception becomes the row's ``error``."""
-    from .simulator import Simulation
+    from .loop import Simulation
 
     t0 = time.perf_counter()
     try:

@@ -18,7 +18,7 @@ import qpsolvers
 
 from .bounds import escape_velocity_bounds
 from .problem import step_problem
-from .robot import IiwaKinematics
+from .robots import IiwaKinematics
 
 TRUE_LENGTHS = np.array([0.36, 0.42, 0.40, 0.26])
 _KIN: IiwaKinematics | None = None

@@ -14,11 +14,10 @@ returned small arrays (``out`` buffers may be passed).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-
-from .scenario import ForceSpec, PathSpec
 
 
 @njit(cache=True)
@@ -30,50 +29,17 @@ def _combine(x_out, v_out, c, u, v, a_u, a_v, da_u, da_v):
 
 
 class Path:
-    """Desired position and velocity on the surface, from a :class:`PathSpec`."""
+    """A desired path x_d(t), ẋ_d(t) on the surface (base of the three path types)."""
 
-    def __init__(self, spec: PathSpec) -> None:
-        self.type = spec.type
-        p = spec.params
-        if self.type == "points":
-            self._points = np.asarray(p["points"], float)
-            self._times = np.asarray(p["times"], float)
-        else:
-            self._c = np.asarray(p["center"], float)
-            self._u = np.asarray(p["u"], float)
-            self._v = np.asarray(p["v"], float)
-            self._w = float(p["omega"])
-            if self.type == "circle":
-                self._au = self._av = float(p["radius"])
-                self._k = 0.0
-            else:
-                self._au, self._av = float(p["amplitude_u"]), float(p["amplitude_v"])
-                self._k = float(p["petals_k"])
+    type: str = ""
 
-    def segment_index(self, t: float) -> int:
-        """Index of the target active at t ("points"); 0 for curves."""
-        if self.type != "points":
-            return 0
-        return max(int(np.searchsorted(self._times, t, side="right")) - 1, 0)
-
-    def evaluate(self, t: float, x_out: np.ndarray, v_out: np.ndarray) -> None:
+    def evaluate(self, t: float, x_out: np.ndarray, v_out: np.ndarray) -> None:  # pragma: no cover
         """Write x_d(t) (m) into ``x_out`` and ẋ_d(t) (m/s) into ``v_out``."""
-        if self.type == "points":
-            x_out[:] = self._points[self.segment_index(t)]
-            v_out[:] = 0.0
-            return
-        w = self._w
-        c, s = math.cos(w * t), math.sin(w * t)
-        if self.type == "circle":
-            a_u, a_v = self._au * c, self._av * s
-            da_u, da_v = -self._au * w * s, self._av * w * c
-        else:
-            k = self._k
-            g, dg = math.sin(k * w * t), k * w * math.cos(k * w * t)
-            a_u, a_v = g * self._au * c, g * self._av * s
-            da_u = dg * self._au * c - g * self._au * w * s
-            da_v = dg * self._av * s + g * self._av * w * c
-        _combine(x_out, v_out, self._c, self._u, self._v, a_u, a_v, da_u, da_v)
+        raise NotImplementedError
+
+    def segment_starts(self) -> np.ndarray:
+        """Start times (s) of the path's segments: target switches for points, else [0]."""
+        return np.array([0.0])
 
     def position(self, t: float) -> np.ndarray:
         x, v = np.empty(3), np.empty(3)
@@ -86,18 +52,99 @@ class Path:
         return v
 
 
-class ForceProfile:
-    """Desired normal force F_d(t) (N), from a :class:`ForceSpec`."""
+@dataclass(frozen=True, eq=False)
+class PointsPath(Path):
+    """Piecewise-constant targets: x_d(t) = points[i] for times[i] ≤ t < times[i+1], ẋ_d = 0.
 
-    def __init__(self, spec: ForceSpec) -> None:
-        self.type = spec.type
-        p = spec.params
-        if self.type == "constant":
-            self._offset, self._amp, self._w = float(p["value"]), 0.0, 0.0
-        else:
-            self._offset, self._amp, self._w = float(p["offset"]), float(p["amplitude"]), float(p["omega"])
+    ``points`` is (k, 3) in m, ``times`` (k,) in s, starting at 0 and increasing.
+    """
+
+    points: np.ndarray
+    times: np.ndarray
+    type = "points"
+
+    def segment_index(self, t: float) -> int:
+        """Index of the target active at t."""
+        return max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
+
+    def segment_starts(self) -> np.ndarray:
+        return np.asarray(self.times, float)
+
+    def evaluate(self, t: float, x_out: np.ndarray, v_out: np.ndarray) -> None:
+        x_out[:] = self.points[self.segment_index(t)]
+        v_out[:] = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class CirclePath(Path):
+    """x_d = c + r (cos(ωt) u + sin(ωt) v), with in-plane unit axes u ⟂ v."""
+
+    center: np.ndarray
+    radius: float
+    omega: float
+    u: np.ndarray
+    v: np.ndarray
+    type = "circle"
+
+    def evaluate(self, t: float, x_out: np.ndarray, v_out: np.ndarray) -> None:
+        w, r = self.omega, self.radius
+        c, s = math.cos(w * t), math.sin(w * t)
+        _combine(x_out, v_out, self.center, self.u, self.v, r * c, r * s, -r * w * s, r * w * c)
+
+
+@dataclass(frozen=True, eq=False)
+class RhodoneaPath(Path):
+    """x_d = c + sin(kωt) (A_u cos(ωt) u + A_v sin(ωt) v) (a rose with parameter k)."""
+
+    center: np.ndarray
+    amplitude_u: float
+    amplitude_v: float
+    omega: float
+    petals_k: float
+    u: np.ndarray
+    v: np.ndarray
+    type = "rhodonea"
+
+    def evaluate(self, t: float, x_out: np.ndarray, v_out: np.ndarray) -> None:
+        w, k, au, av = self.omega, self.petals_k, self.amplitude_u, self.amplitude_v
+        c, s = math.cos(w * t), math.sin(w * t)
+        g, dg = math.sin(k * w * t), k * w * math.cos(k * w * t)
+        a_u, a_v = g * au * c, g * av * s
+        da_u = dg * au * c - g * au * w * s
+        da_v = dg * av * s + g * av * w * c
+        _combine(x_out, v_out, self.center, self.u, self.v, a_u, a_v, da_u, da_v)
+
+
+class ForceProfile:
+    """A desired normal force F_d(t) (N)."""
+
+    type: str = ""
+
+    def __call__(self, t: float) -> float:  # pragma: no cover
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, eq=False)
+class ConstantForce(ForceProfile):
+    """F_d = value."""
+
+    value: float
+    type = "constant"
 
     def __call__(self, t: float) -> float:
-        if self._amp == 0.0:
-            return self._offset
-        return self._offset + self._amp * math.sin(self._w * t)
+        return self.value
+
+
+@dataclass(frozen=True, eq=False)
+class SineForce(ForceProfile):
+    """F_d = offset + amplitude · sin(ω t)."""
+
+    offset: float
+    amplitude: float
+    omega: float
+    type = "sine"
+
+    def __call__(self, t: float) -> float:
+        if self.amplitude == 0.0:
+            return self.offset
+        return self.offset + self.amplitude * math.sin(self.omega * t)

@@ -20,11 +20,11 @@ sum with the length vector — never a model rebuild.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 from numba import njit
+
+from .base import JointLimits, RobotModel
 
 N_JOINTS = 7
 N_LENGTHS = 4
@@ -130,15 +130,7 @@ def _regressor(JK, omega, out):
             out[r, k] = acc
 
 
-@dataclass(frozen=True)
-class Pose:
-    """End-effector pose in the world frame: position (m) and rotation matrix."""
-
-    position: np.ndarray
-    rotation: np.ndarray
-
-
-class IiwaKinematics:
+class IiwaKinematics(RobotModel):
     """Pose, 6×7 world-aligned Jacobian and regressor of the iiwa for any length vector a.
 
     Model and data are built once (Pinocchio's model/data split). :meth:`update` runs one
@@ -156,7 +148,17 @@ class IiwaKinematics:
     product, and finite differences.
     """
 
-    def __init__(self) -> None:
+    name = "iiwa-dh"
+    n = N_JOINTS
+    n_params = N_LENGTHS
+    param_names = ("D1", "D3", "D5", "D7")
+
+    def __init__(self, limits: JointLimits | None = None) -> None:
+        """``limits``: the arm's joint limits (the scenario's; ±2 rad, ±2 rad/s if None)."""
+        if limits is None:
+            two = np.full(N_JOINTS, 2.0)
+            limits = JointLimits(-two, two, -two, two)
+        self.limits = limits
         model = build_model(np.ones(N_LENGTHS))
         self.model = model
         self.data = model.createData()
@@ -204,19 +206,3 @@ class IiwaKinematics:
             out = np.empty((3, N_LENGTHS))
         _regressor(self._JK, omega, out)
         return out
-
-    # -- convenience (allocating) API ---------------------------------------------------
-    def pose(self, theta: np.ndarray, lengths: np.ndarray) -> Pose:
-        """End-effector pose world_T_tool(θ, a)."""
-        self.update(theta)
-        return Pose(self.position_at(np.asarray(lengths, float)).copy(), self._R.copy())
-
-    def jacobian(self, theta: np.ndarray, lengths: np.ndarray, rows: int = 6) -> np.ndarray:
-        """J(θ, a), 6×7 (or 3×7 with ``rows=3``), world-aligned."""
-        self.update(theta)
-        return self.jacobian_at(np.asarray(lengths, float), rows)
-
-    def regressor_at(self, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """Y(θ, ω), 3×4."""
-        self.update(theta)
-        return self.regressor(np.asarray(omega, float))
