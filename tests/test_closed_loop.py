@@ -23,62 +23,83 @@ def assert_no_limit_violation(trace):
 
 
 @pytest.fixture(scope="module")
-def circle_10s():
-    return forceqp.simulate("circle", solver="reference", duration=10.0)
+def full_runs():
+    """The three tracking scenarios over their full shipped durations, with the reference."""
+    return {name: forceqp.simulate(name, solver="reference") for name in ("circle", "rhodonea", "fixed-points")}
+
+
+@pytest.fixture(scope="module")
+def circle_run(full_runs):
+    return full_runs["circle"]
+
+
+# Thresholds sit within ~3x of what the run measures (measured value in the comment), so a
+# tracking 10x worse fails. Measured with `forceqp run NAME --solver reference` on this loop.
+#: max tangential error after the settle time (m)
+TANGENTIAL_MAX = {"circle": 1.5e-5,     # measured 5.2e-6
+                  "rhodonea": 1.5e-5}   # measured 4.4e-6
 
 
 @pytest.mark.parametrize("name", ["circle", "rhodonea"])
-def test_curve_tracking_after_settle(name, circle_10s):
+def test_curve_tracking_after_settle(name, full_runs):
     sc = load_scenario(name)
-    trace = circle_10s if name == "circle" else forceqp.simulate(name, solver="reference", duration=6.0)
-    assert len(trace) == int(round((10.0 if name == "circle" else 6.0) / sc.dt))
+    trace = full_runs[name]
+    assert len(trace) == round(sc.duration / sc.dt)
     steady = trace["t"].to_numpy() >= sc.settle_time
     err = tangential_error(trace, sc)
-    assert err[steady].max() < 1e-3
+    assert err[steady].max() < TANGENTIAL_MAX[name]
     assert np.all(trace["kp_hat"] > 0) and np.all(trace["kd_hat"] > 0)
     assert trace["kp_hat"].max() <= sc.controller.stiffness_range[1]
     assert np.all(np.isfinite(trace[["kp_hat", "kd_hat", "a_hat_1", "a_hat_2", "a_hat_3", "a_hat_4"]]))
     assert_no_limit_violation(trace)
 
 
-def test_fixed_points_reach_each_target_within_one_second():
+def test_fixed_points_reach_each_target_within_one_second(full_runs):
+    """Both targets' windows, 1 s after each switch to the next switch (or the end)."""
     sc = load_scenario("fixed-points")
-    trace = forceqp.simulate(sc, solver="reference", duration=7.0)
+    trace = full_runs["fixed-points"]
     t = trace["t"].to_numpy()
     err = tangential_error(trace, sc)
-    for start, end in ((0.0, 5.0), (5.0, 7.0)):
+    # measured: 1.1e-5 m in [1, 5) s, 2.7e-5 m in [6, 10) s
+    for (start, end), limit in (((0.0, 5.0), 3.5e-5), ((5.0, 10.0), 8e-5)):
         seg = (t >= start + 1.0) & (t < end)
-        assert err[seg].max() < 5e-3, (start, err[seg].max())
+        assert seg.sum() > 3000
+        assert err[seg].max() < limit, (start, err[seg].max())
     assert_no_limit_violation(trace)
 
 
-def test_force_error_shrinks_over_the_run(circle_10s):
+def test_force_error_shrinks_over_the_run(full_runs):
     """K̂p converges slowly (NOTES.md: rate Γ₁s² ≈ 0.09/s), so the force error decays slowly.
 
-    Seen with this loop on `circle` (mean |F − F_d| over one second): 1.7 N at 2 s, 0.8 N at
-    10 s, 0.37 N at 19 s — an exponential decay at ≈ 0.095/s.
+    Mean |F − F_d| over one second on `circle`: measured 1.71 N at [2, 3) s, 0.87 N at
+    [9, 10) s, 0.37 N at [19, 20) s; on `rhodonea` 0.13 N at [29, 30) s.
     """
-    t = circle_10s["t"].to_numpy()
-    ferr = np.abs(circle_10s["force_true_n"] - circle_10s["force_d_n"]).to_numpy()
-    early = ferr[(t >= 2.0) & (t < 3.0)].mean()
-    late = ferr[(t >= 9.0) & (t < 10.0)].mean()
-    assert late < 0.85 * early
-    # and K̂p moves towards the true 5000 N/m from its 4500 start
-    kp = circle_10s["kp_hat"].to_numpy()
-    assert kp[-1] > kp[np.searchsorted(t, 2.0)] > 4500.0
+    for name, windows in (("circle", ((2.0, 1.71), (9.0, 0.87), (19.0, 0.37))),
+                          ("rhodonea", ((29.0, 0.13),))):
+        tr = full_runs[name]
+        t = tr["t"].to_numpy()
+        ferr = np.abs(tr["force_true_n"] - tr["force_d_n"]).to_numpy()
+        for start, measured in windows:
+            mean = ferr[(t >= start) & (t < start + 1.0)].mean()
+            assert measured / 3.0 < mean < 3.0 * measured, (name, start, mean)
+    circle = full_runs["circle"]
+    t = circle["t"].to_numpy()
+    kp = circle["kp_hat"].to_numpy()
+    # K̂p moves towards the true 5000 N/m from its 4500 start (measured 4914 at 20 s)
+    assert 4850.0 < kp[-1] <= 5000.0 and kp[-1] > kp[np.searchsorted(t, 2.0)] > 4500.0
 
 
-def test_trace_columns_and_causality(circle_10s):
+def test_trace_columns_and_causality(circle_run):
     from forceqp.trace import COLUMNS
 
-    assert tuple(circle_10s.columns) == COLUMNS
-    tr = circle_10s.iloc[:50]
+    assert tuple(circle_run.columns) == COLUMNS
+    tr = circle_run.iloc[:50]
     # θ_{k+1} = θ_k + dt ω_k
     th = tr[TH].to_numpy()
     w = tr[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
     np.testing.assert_allclose(th[1:], th[:-1] + 0.001 * w[:-1], atol=1e-15)
-    assert circle_10s["force_true_n"].iloc[0] == 0.0  # starts 16 mm above the plane
-    assert set(circle_10s["status"].unique()) <= {"optimal", "infeasible", "inaccurate",
+    assert circle_run["force_true_n"].iloc[0] == 0.0  # starts 16 mm above the plane
+    assert set(circle_run["status"].unique()) <= {"optimal", "infeasible", "inaccurate",
                                                    "iteration_limit", "error"}
 
 
@@ -86,7 +107,8 @@ def test_tilted_plane_circle():
     """A plane tilted by 0.2 rad about x: contact along its normal, tracking in its plane."""
     import dataclasses
 
-    from forceqp.scenario import PathSpec, SurfaceSpec
+    from forceqp.scenario import SurfaceSpec
+    from forceqp.trajectory import CirclePath
 
     base = load_scenario("circle")
     phi = 0.2
@@ -94,8 +116,7 @@ def test_tilted_plane_circle():
     p0 = np.array([-0.1, -0.6, 0.094])
     surface = SurfaceSpec(p0, n, 5000.0, 20.0, 5000.0, 20.0)
     v = np.array([0.0, -np.cos(phi), np.sin(phi)])  # in the plane, ⟂ u
-    path = PathSpec("circle", {"center": p0, "radius": 0.05, "omega": 0.5,
-                               "u": np.array([1.0, 0, 0]), "v": v})
+    path = CirclePath(center=p0, radius=0.05, omega=0.5, u=np.array([1.0, 0, 0]), v=v)
     sc = dataclasses.replace(base, surface=surface, path=path, duration=4.0)
     trace = forceqp.simulate(sc, solver="reference")
     steady = trace["t"].to_numpy() >= 2.0

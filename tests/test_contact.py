@@ -3,12 +3,10 @@
 import numpy as np
 
 from forceqp.contact import ForceSensor, Surface, contact_force
-from forceqp.scenario import FaultSpec, SurfaceSpec
 
 
-def surface(point=(0, 0, 0.094), normal=(0, 0, 1.0), kp=5000.0, kd=20.0, faults=None):
-    spec = SurfaceSpec(np.array(point, float), np.array(normal, float), kp, kd, kp, kd)
-    return Surface(spec, faults)
+def surface(point=(0, 0, 0.094), normal=(0, 0, 1.0), kp=5000.0, kd=20.0, **events):
+    return Surface(np.array(point, float), np.array(normal, float), kp, kd, **events)
 
 
 def test_spring_damper_and_no_pull():
@@ -35,14 +33,12 @@ def test_tilted_plane():
 
 
 def test_fault_events_and_sensor():
-    f = FaultSpec(contact_loss_time=1.0, contact_loss_distance=0.05, stiffness_jump_time=2.0,
-                  stiffness_jump_factor=4.0, dropout_start=0.5, dropout_duration=0.1,
-                  force_bias=1.5)
-    s = surface(faults=f)
+    s = surface(contact_loss_time=1.0, contact_loss_distance=0.05, stiffness_jump_time=2.0,
+                stiffness_jump_factor=4.0)
     x = np.array([0, 0, 0.090])
     assert s.force(x, np.zeros(3), 0.9)[0] > 0
     assert s.force(x, np.zeros(3), 1.1)[0] == 0.0  # surface moved away
     assert np.isclose(s.stiffness_at(2.5), 20000.0)
-    sensor = ForceSensor(f)
+    sensor = ForceSensor(dropout_start=0.5, dropout_duration=0.1, bias=1.5)
     assert np.isnan(sensor.measure(10.0, 0.55))
     assert sensor.measure(10.0, 0.7) == 11.5

@@ -31,7 +31,7 @@ def test_pjmi_scenarios_are_known_parameter_position_tasks():
     for name, y in (("fixed-point-pjmi", 0.6), ("fixed-point-pjmi-neg", -0.6)):
         sc = load_scenario(name)
         assert sc.task == "position" and sc.rows == 3 and not sc.controller.adapt
-        np.testing.assert_allclose(sc.path.params["points"], [[0.2, y, 0.094]])
+        np.testing.assert_allclose(sc.path.points, [[0.2, y, 0.094]])
         np.testing.assert_allclose(sc.robot.lengths_estimate, sc.robot.lengths)
 
 

@@ -1,0 +1,96 @@
+"""The loop's parts on their own: the kinematic plant, the controller's own check, the trace."""
+
+import numpy as np
+
+import forceqp
+from forceqp.loop import Controller, Simulation
+from forceqp.loop.assemble import make_plant
+from forceqp.robots import IiwaKinematics
+from forceqp.scenario import load_scenario
+from forceqp.solvers.base import Backend, StepSolution, Status
+
+#: The trace columns as the core issue lists them (7 joints, 4 lengths), written out here.
+SPEC_COLUMNS = (
+    ["t"] + [f"theta_{i}" for i in range(1, 8)] + [f"dtheta_{i}" for i in range(1, 8)]
+    + ["x", "y", "z", "x_d", "y_d", "z_d", "ori_err_rad", "force_n", "force_true_n", "force_d_n",
+       "kp_hat", "kd_hat", "a_hat_1", "a_hat_2", "a_hat_3", "a_hat_4", "eq_residual",
+       "box_violation", "angle_violation", "velocity_violation", "status", "fallback",
+       "adapt_skipped", "solve_us", "step_us"]
+)
+
+
+class LyingBackend(Backend):
+    """Claims ``optimal`` for an ω that is 10 % off the reference's answer."""
+
+    name = "liar"
+    is_qp_solver = True
+
+    def __init__(self, profile="default"):
+        super().__init__(profile)
+        self._ref = forceqp.solvers.make("reference")
+
+    def solve(self, problem):
+        x = self._ref.solve(problem).x * 1.1 + 1e-3
+        return StepSolution(x, Status.OPTIMAL)
+
+    def reset(self):
+        self._ref.reset()
+
+
+def test_trace_has_the_spec_columns():
+    tr = forceqp.simulate("circle", solver="reference", duration=0.05)
+    assert list(tr.columns) == SPEC_COLUMNS
+    assert set(tr["status"]) <= {"optimal", "infeasible"} and tr["fallback"].dtype == np.int64
+
+
+def test_the_controller_checks_a_backend_that_claims_optimal():
+    """A wrong ω with status optimal is caught by the controller's residual check and replaced
+    by the fallback on every step; the run then equals the reference's."""
+    liar = forceqp.simulate("circle", solver=LyingBackend(), duration=0.5)
+    ref = forceqp.simulate("circle", solver="reference", duration=0.5)
+    assert (liar["status"] == "optimal").all()
+    assert (liar["fallback"] == 1).all()
+    assert liar["eq_residual"].min() > 1e-4  # the backend's own output was wrong
+    th = [f"theta_{i}" for i in range(1, 8)]
+    np.testing.assert_allclose(liar[th].to_numpy(), ref[th].to_numpy(), atol=1e-9)
+
+
+def test_kinematic_plant_integrates_and_senses_on_the_true_arm():
+    sc = load_scenario("circle")
+    plant = make_plant(sc)
+    theta0 = sc.robot.theta0
+    plant.reset(theta0)
+    rng = np.random.default_rng(3)
+    omegas = rng.uniform(-0.5, 0.5, (5, 7))
+    kin = IiwaKinematics()
+    theta = theta0.astype(float).copy()
+    for k, w in enumerate(omegas):
+        assert plant.step(w, sc.dt)
+        theta = theta + sc.dt * w
+        s = plant.sense()
+        assert np.isclose(s.t, (k + 1) * sc.dt, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(s.theta, theta, atol=1e-15)
+        np.testing.assert_array_equal(s.dtheta, w)
+        J = kin.jacobian(theta, sc.robot.lengths, rows=3)  # an independent model instance
+        np.testing.assert_allclose(s.xdot, J @ w, atol=1e-13)
+        np.testing.assert_allclose(s.x, kin.pose(theta, sc.robot.lengths).position, atol=1e-14)
+    assert not plant.step(np.full(7, np.nan), sc.dt)  # a non-finite command is refused
+    np.testing.assert_allclose(plant.sense().theta, theta, atol=1e-15)
+
+
+def test_controller_in_a_users_loop_matches_simulate():
+    """The controller driven by hand over the scenario's plant gives the simulator's trace."""
+    sc = load_scenario("circle").with_overrides(duration=0.3)
+    sim = Simulation(sc, "reference")
+    ref = sim.run()
+    ctl = Controller.from_scenario(sc, "reference")
+    plant = make_plant(sc)
+    plant.reset(sc.robot.theta0)
+    ctl.reset(sc.robot.theta0)
+    thetas = []
+    for _ in range(sc.steps):
+        s = plant.sense()
+        thetas.append(s.theta.copy())
+        plant.step(ctl.step(s), sc.dt)
+    th = [f"theta_{i}" for i in range(1, 8)]
+    np.testing.assert_array_equal(np.array(thetas), ref[th].to_numpy())
