@@ -62,11 +62,6 @@ class TimedBackend(Backend):
         self.settings, self.user_settings = inner.settings, inner.user_settings
         self.call_ns = np.zeros(steps + 1, dtype=np.int64)
         self._k = 0
-        if hasattr(inner, "set_state"):
-            self.set_state = inner.set_state
-
-    def bind_loop(self, dt: float, epsilon: float) -> None:
-        self.inner.bind_loop(dt, epsilon)
 
     def reset(self) -> None:
         self._k = 0

@@ -24,7 +24,7 @@ from ..trace import STATUS_CODE, TraceBuffer, record_row
 from .assemble import make_plant
 from .controller import Controller
 from .plant import Plant
-from .warmup import warm_up
+from .warmup import WARMUP_STEPS, warm_up
 
 #: observer(k, problem, solution, omega_applied, fallback) — called after each timed step.
 Observer = Callable[[int, Any, StepSolution, np.ndarray, int], None]
@@ -109,7 +109,7 @@ class Simulation:
         self.relaxed = relaxed
         self.plant = plant if plant is not None else make_plant(sc)
         self._warmup_setup_ns = warm_up(self.controller, self.plant, sc.robot.theta0, sc.dt,
-                                        run_steps, steps=min(50, sc.steps))
+                                        run_steps, steps=min(WARMUP_STEPS, sc.steps))
 
     def run(self, observer: Observer | None = None,
             progress: Callable[[int, int], None] | None = None, progress_every: int = 500):
