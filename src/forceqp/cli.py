@@ -5,10 +5,11 @@
     forceqp run SCENARIO --solver NAME [--profile default|high] [--duration S] [--dt S]
                 [--set key=value ...] [--relaxed] [--no-figures] --out DIR
     forceqp bench [--scenarios ...] [--solvers ...] [--profile ...] [--duration S] [--out DIR]
-                  [--jobs N] [--rerun] [--quiet] [--no-figures]
+                  [--jobs N | --scheduler ADDRESS] [--rerun] [--quiet] [--no-figures]
     forceqp plot DIR                     redraw the figures of a run or bench folder
-    forceqp sweep ...                    (forceqp.sweep, when installed)
-    forceqp export ...                   (forceqp.export, when installed)
+    forceqp sweep SCENARIO --samples N --solvers ... [--duration S] [--seed S] [--profile P]
+                  [--jobs N | --scheduler ADDRESS] [--accuracy] [--quiet] --out DIR
+    forceqp export SCENARIO [--duration S] [--dt S] [--solver NAME] [--profile P] --out FILE.npz
 
 Every :class:`~forceqp.errors.ForceQPError` and every usage error prints one line on stderr
 and exits with status 2; files are written atomically, so nothing half-written is left.
@@ -62,6 +63,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
     return v
 
 
@@ -131,20 +142,21 @@ def _command_line(argv: Sequence[str]) -> str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """One closed-loop run into DIR: trace.csv, summary.csv, meta.json, figures."""
+    from pathlib import Path
+
     from . import bench
     from . import io as fio
+    from .provenance import build_meta, now_iso
 
     settings = dict(args.set or [])
     cell = bench.Cell(args.scenario, args.solver, args.profile, args.duration, args.dt, settings,
                       bool(args.relaxed))
     fio.check_writable_target(args.out)
-    started = bench.now_iso()
+    started = now_iso()
     row = bench.run_cell(cell, args.out)
-    from pathlib import Path
-
     out = Path(args.out)
     settings_used = fio.read_json(out / "cell.json").get("settings", {})
-    fio.write_json(out / "meta.json", bench.build_meta(args.command_line, started, {cell.label: settings_used}))
+    fio.write_json(out / "meta.json", build_meta(args.command_line, started, {cell.label: settings_used}))
     if not args.no_figures:
         from . import plots
 
@@ -161,14 +173,48 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
     res = bench.run_bench(scenarios=args.scenarios, solver_names=args.solvers, profiles=args.profile,
-                          duration=args.duration, out=args.out, jobs=args.jobs, rerun=args.rerun,
-                          quiet=args.quiet, figures=not args.no_figures, command=args.command_line)
+                          duration=args.duration, out=args.out, jobs=args.jobs or 1, rerun=args.rerun,
+                          quiet=args.quiet, figures=not args.no_figures, command=args.command_line,
+                          scheduler=args.scheduler)
     if not args.quiet:
         print(f"{len(res.rows)} cells in {res.out}/summary.csv ({res.ran} run, {res.skipped} reused) "
               f"in {res.wall_s:.1f} s")
     for label, msg in res.failed:
         print(f"{PROG}: cell {label} failed: {_one_line(msg)}", file=sys.stderr)
     return 1 if res.failed else 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Monte Carlo sweep (forceqp.sweep.run_sweep)."""
+    import time
+    from pathlib import Path
+
+    from . import sweep
+
+    t0 = time.monotonic()
+    res = sweep.run_sweep(args.scenario, args.samples, args.solvers, args.out, duration=args.duration,
+                          seed=args.seed, jobs=args.jobs, scheduler=args.scheduler, profile=args.profile,
+                          quiet=args.quiet, accuracy=args.accuracy, command=args.command_line)
+    if not args.quiet:
+        print(f"sweep: {res.ran} tasks run, {res.reused} reused, {time.monotonic() - t0:.1f} s; "
+              f"wrote {Path(args.out) / 'sweep.csv'} and {Path(args.out) / 'robustness.csv'}",
+              file=sys.stderr)
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """The recorded step problems of a run as .npz (forceqp.export.export_problems)."""
+    import numpy as np
+
+    from . import export
+
+    path = export.export_problems(args.scenario, duration=args.duration, out=args.out,
+                                  solver=args.solver, dt=args.dt, profile=args.profile)
+    with np.load(path) as data:
+        steps = data["P"].shape[0]
+        bad = int((data["status"] != "optimal").sum())
+    print(f"wrote {path}: {steps} steps, {bad} non-optimal (x = least-squares compromise there)")
+    return 0
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -186,7 +232,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser, with ``sweep`` and ``export`` when their modules exist."""
+    """The argument parser of every command."""
     from .solvers.base import PROFILES
 
     parser = _Parser(prog=PROG, description="The per-step QP of robot force control and a closed-loop "
@@ -224,7 +270,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S",
                    help="simulated time of every scenario (s); default: each scenario's")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results/)")
-    p.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="parallel worker processes (default 1)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                   help="parallel worker processes (default 1: in this process)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the cells on a Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--rerun", action="store_true", help="rerun cells already done")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -235,24 +285,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="parallel processes")
     p.set_defaults(func=cmd_plot)
 
-    for mod in ("sweep", "export"):
-        module = _optional(mod)
-        if module is not None:
-            module.add_parser(sub)
+    p = sub.add_parser(
+        "sweep", help="Monte Carlo sweep over the unknowns (stiffness, damping, lengths, θ0, noise)",
+        description="Draw N samples of the unknowns, run each with every listed backend, write "
+                    "DIR/sweep.csv, DIR/robustness.csv and DIR/READING.md (resumable: finished tasks in DIR/tasks/).")
+    p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
+    p.add_argument("--samples", type=_positive_int, required=True, metavar="N", help="number of samples")
+    p.add_argument("--solvers", nargs="+", required=True, metavar="NAME", help="backends to run")
+    p.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="override the duration (s)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S", help="master seed (default 0)")
+    p.add_argument("--profile", default="default", metavar="P", help="settings profile (default|high)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                   help="local worker processes (default: all cores; 1: in this process)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--accuracy", action="store_true",
+                   help="also check every step against the reference (sol_err_*, obj_gap_*; ~2x cost)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser(
+        "export", help="write a scenario's recorded per-step QPs (P, q, A, b, lb, ub, x) to an .npz file",
+        description="Run SCENARIO's closed loop with a backend in the loop and write every step's "
+                    "QP (3.10) as stacked arrays P, q, A, b, lb, ub plus the reference solution x "
+                    "and its status (format: forceqp.export docstring).")
+    p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
+    p.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="override the duration (s)")
+    p.add_argument("--dt", type=_positive_float, default=None, metavar="S", help="override the control period (s)")
+    p.add_argument("--solver", default="reference", metavar="NAME", help="backend in the loop (default: reference)")
+    p.add_argument("--profile", default="default", metavar="P", help="settings profile of that backend")
+    p.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
+    p.set_defaults(func=cmd_export)
     return parser
-
-
-def _optional(name: str) -> Any:
-    """``forceqp.<name>`` or None when that module does not exist (other errors propagate)."""
-    import importlib
-
-    full = f"{__package__ or 'forceqp'}.{name}"
-    try:
-        return importlib.import_module(full)
-    except ModuleNotFoundError as exc:
-        if exc.name == full:
-            return None
-        raise
 
 
 def main(argv: Sequence[str] | None = None) -> int:

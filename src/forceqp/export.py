@@ -1,6 +1,6 @@
 """Export a closed-loop sequence of step problems (3.10) for other QP benchmarks.
 
-``forceqp export SCENARIO [--duration S] [--dt DT] [--solver reference] --out FILE.npz`` runs
+``forceqp export SCENARIO [--duration S] [--dt DT] [--solver reference] --out FILE.npz`` (:mod:`forceqp.cli`) runs
 the scenario's closed loop (§3.4) with a backend in the loop (``reference`` by default),
 records every step's problem through the simulator's observer, and writes one ``.npz`` file
 (``numpy.savez_compressed``; load it with ``numpy.load``, no pickle needed).
@@ -50,15 +50,11 @@ lb[k], ub[k])``).
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from .errors import ForceQPError
 
 FORMAT_VERSION = 1
 #: Array names every export file holds (besides the scalar metadata).
@@ -194,54 +190,3 @@ def load_problems(source: str | os.PathLike | Any) -> list:
                           lb[k].copy(), ub[k].copy())
         for k in range(P.shape[0])
     ]
-
-
-# --------------------------------------------------------------------------------------
-# CLI
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``forceqp export`` on an ``argparse`` subparsers object."""
-    p = subparsers.add_parser(
-        "export",
-        help="write a scenario's recorded per-step QPs (P, q, A, b, lb, ub, x) to an .npz file",
-        description="Run SCENARIO's closed loop with a backend in the loop and write every step's "
-                    "QP (3.10) as stacked arrays P, q, A, b, lb, ub plus the reference solution x "
-                    "and its status (format: forceqp.export docstring).",
-    )
-    p.add_argument("scenario", help="shipped scenario name or path to a TOML file")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="override the duration (s)")
-    p.add_argument("--dt", type=float, default=None, metavar="DT", help="override the control period (s)")
-    p.add_argument("--solver", default="reference", help="backend in the loop (default: reference)")
-    p.add_argument("--profile", default="default", help="settings profile of that backend")
-    p.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
-    p.set_defaults(func=cmd)
-    return p
-
-
-def cmd(args: argparse.Namespace) -> int:
-    """Run ``forceqp export``; 0 on success, 2 (message on stderr) on a user error."""
-    try:
-        path = export_problems(args.scenario, duration=args.duration, out=args.out,
-                               solver=args.solver, dt=args.dt, profile=args.profile)
-    except ForceQPError as exc:
-        print(f"forceqp export: error: {exc}", file=sys.stderr)
-        return 2
-    with np.load(path) as data:
-        K = data["P"].shape[0]
-        bad = int((data["status"] != "optimal").sum())
-    print(f"wrote {path}: {K} steps, {bad} non-optimal (x = least-squares compromise there)")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m forceqp.export ...``)."""
-    parser = argparse.ArgumentParser(prog="forceqp")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_parser(sub)
-    args = parser.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -13,7 +13,7 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
   ``settle_time``, 2 s in the shipped ones) — everything after settle_time from the start and
   from each target switch;
 * settle_time_s: for each segment reached by the run, the time from its start after which e
-  stays ≤ 5 mm to the end of the segment (0 if it never leaves 5 mm); the maximum over
+  stays ≤ ``CRITERIA.settle_band_m`` to the end of the segment (0 if it never leaves the band); the maximum over
   segments; NaN when some segment never enters-and-stays (including a run that ends inside
   the band's excursion);
 * pos_rmse_m, pos_err_max_m, ori_rmse_rad, force_rmse_n, force_err_max_n: RMSE / max of e,
@@ -22,14 +22,14 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
 * constraint metrics over every step: max_angle_violation_rad = max of ``angle_violation``
   (θ_k outside [θ⁻, θ⁺]), max_velocity_violation_rad_s = max of ``velocity_violation`` (the
   applied ω_k outside [θ̇⁻, θ̇⁺]), violation_steps = steps where either exceeds
-  :data:`VIOLATION_TOL` = 1e-6;
+  ``CRITERIA.bound_tol`` (:mod:`forceqp.criteria`);
 * infeasible_steps = steps whose backend status is ``infeasible``; failures = steps whose
   status is not ``optimal``; fallback_steps = steps where the loop applied its least-squares
   fallback;
 * eq_residual_* = ‖A ω − b‖∞ of the backend's output (trace column); sol_err_*, obj_gap_*
   from the accuracy records (NaN without them);
 * solve_us_* from the backend's own solve time; step_us_median over the whole control step
-  (accuracy checks excluded); deadline_misses = steps with step_us > 1000;
+  (accuracy checks excluded); deadline_misses = steps with step_us > ``CRITERIA.deadline_us``;
 * peak_qdot_norm = max_k ‖ω_k‖₂; kp_hat_final, kd_hat_final = the last step's estimates;
   lengths_err_final_m = ‖â_final − a_true‖∞.
 
@@ -43,12 +43,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-#: Band of the settle time on the tangential position error (m).
-SETTLE_BAND_M = 0.005
-#: A joint angle / velocity beyond its bound by more than this counts as a violation step.
-VIOLATION_TOL = 1e-6
-#: Control period budget (µs) at 1 kHz.
-DEADLINE_US = 1000.0
+from .criteria import CRITERIA
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "scenario", "solver", "profile", "task", "dt", "duration", "steps",
@@ -124,7 +119,7 @@ def steady_state_mask(t: np.ndarray, segment_starts: Sequence[float], settle_tim
 
 
 def settle_time(t: np.ndarray, err: np.ndarray, segment_starts: Sequence[float],
-                band: float = SETTLE_BAND_M) -> float:
+                band: float | None = None) -> float:
     """Longest time any segment needs to enter and stay within ``band`` (see module doc).
 
     Segments that start after the last sample are ignored. For a segment whose samples are
@@ -132,6 +127,7 @@ def settle_time(t: np.ndarray, err: np.ndarray, segment_starts: Sequence[float],
     start if j < b, NaN if j = b (never settled). The result is the max over segments,
     NaN if any is NaN (or if there are no samples).
     """
+    band = CRITERIA.settle_band_m if band is None else band
     t = np.asarray(t, float)
     err = np.asarray(err, float)
     if t.size == 0:
@@ -223,7 +219,7 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "settle_time_s": settle_time(t, e_t, info["segment_starts"]),
         "max_angle_violation_rad": _max(angle_v),
         "max_velocity_violation_rad_s": _max(vel_v),
-        "violation_steps": int(np.count_nonzero((angle_v > VIOLATION_TOL) | (vel_v > VIOLATION_TOL))),
+        "violation_steps": int(np.count_nonzero((angle_v > CRITERIA.bound_tol) | (vel_v > CRITERIA.bound_tol))),
         "infeasible_steps": int(np.count_nonzero(status == "infeasible")),
         "fallback_steps": int(np.count_nonzero(np.asarray(trace["fallback"]) != 0)),
         "failures": int(np.count_nonzero(status != "optimal")),
@@ -237,7 +233,7 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "solve_us_max": _max(solve_us),
         "setup_us": float(setup_us),
         "step_us_median": _median(step_us),
-        "deadline_misses": int(np.count_nonzero(step_us > DEADLINE_US)),
+        "deadline_misses": int(np.count_nonzero(step_us > CRITERIA.deadline_us)),
         "peak_qdot_norm": float(np.max(np.linalg.norm(omega, axis=1))) if steps else math.nan,
         "kp_hat_final": last["kp_hat"],
         "kd_hat_final": last["kd_hat"],
@@ -304,9 +300,10 @@ def regressor_error(trace: Any, lengths: Sequence[float]) -> np.ndarray:
 
 
 def limit_excursions(trace: Any, lower: Sequence[float], upper: Sequence[float],
-                     prefix: str = "theta_", tol: float = VIOLATION_TOL) -> list[dict[str, Any]]:
+                     prefix: str = "theta_", tol: float | None = None) -> list[dict[str, Any]]:
     """Per joint that leaves [lower, upper] by more than ``tol``: its number (1-based), the
     largest excess, and the first and last time it is outside (for the chapter's claims)."""
+    tol = CRITERIA.bound_tol if tol is None else tol
     t = np.asarray(trace["t"], float)
     out = []
     for i in range(7):

@@ -3,7 +3,9 @@
 Every number in the reading is computed here from the sweep table, so rerunning
 ``forceqp sweep`` regenerates the text with the numbers of that run. The reading says, per
 backend, how often each success criterion fails, how success and force error depend on the
-true stiffness, and where fallbacks, bound violations and divergence happen.
+true stiffness, and where fallbacks, bound violations and divergence happen. The success
+criteria are :data:`forceqp.criteria.CRITERIA`'s; the sampled ranges are :mod:`forceqp.sweep`'s.
+There is no fixed text about results: every sentence about them is computed from the rows.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from .criteria import CRITERIA, CRITERIA_NAMES, Criteria
 
 #: Bins of the true stiffness k_p (N/m) for the tables by stiffness.
 STIFFNESS_BINS: tuple[tuple[float, float], ...] = (
@@ -33,27 +37,25 @@ def _bin_label(lo: float, hi: float) -> str:
     return f"{lo:g}–{hi:g}"
 
 
-def criteria(sweep: Any, force_max: float, pos_max: float, limit_tol: float) -> Any:
-    """Per row: which success criterion fails (booleans), from the sweep DataFrame."""
+def failing(sweep: Any, criteria: Criteria = CRITERIA) -> Any:
+    """Per row of the sweep DataFrame: which success criterion it fails (booleans, one column
+    per name of :data:`forceqp.criteria.CRITERIA_NAMES`), by :meth:`Criteria.failed`."""
     import pandas as pd
 
-    err = sweep["error"].fillna("").astype(str).str.len() > 0
-    div = sweep["diverged"].fillna(0).astype(bool)
-    return pd.DataFrame({
-        "error": err,
-        "diverged": div,
-        "force": ~(sweep["force_rmse_n"] < force_max),
-        "tangential": ~(sweep["pos_rmse_m"] < pos_max),
-        "bounds": ~((sweep["max_angle_violation_rad"] <= limit_tol)
-                    & (sweep["max_velocity_violation_rad_s"] <= limit_tol)),
-    })
+    rows = [criteria.failed(r) for r in sweep.to_dict("records")]
+    return pd.DataFrame(rows, columns=list(CRITERIA_NAMES), index=sweep.index).astype(bool)
 
 
 def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duration: float,
-            force_max: float, pos_max: float, limit_tol: float, wall_s: float | None = None,
-            machine: str = "") -> str:
+            wall_s: float | None = None, machine: str = "", criteria: Criteria = CRITERIA) -> str:
     """The Markdown reading of a sweep (see the module docstring)."""
-    fails = criteria(sweep, force_max, pos_max, limit_tol)
+    from . import sweep as plan
+
+    fails = failing(sweep, criteria)
+    force_max, pos_max, limit_tol = criteria.force_rmse_max_n, criteria.pos_rmse_max_m, criteria.bound_tol
+    kp_lo, kp_hi = plan.STIFFNESS_RANGE
+    kd_lo, kd_hi = plan.DAMPING_RANGE
+    nz_lo, nz_hi = plan.NOISE_RANGE
     solvers = list(robustness["solver"])
     n_samples = int(sweep["sample"].nunique())
     lines = [
@@ -66,9 +68,10 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
         + (f" on {machine}" if machine else "") + ".",
         "",
         f"{n_samples} samples of the true unknowns on `{scenario}` ({duration:g} s each): stiffness k_p",
-        "log-uniform in [500, 50 000] N/m, damping k_d uniform in [5, 100] N·s/m, each link length",
-        "± 3 cm, θ0 ± 0.1 rad per joint, force-sensor noise σ uniform in [0, 1] N. The controller",
-        "starts from the scenario's estimates every time. Success: finished without diverging,",
+        f"log-uniform in [{kp_lo:g}, {kp_hi:g}] N/m, damping k_d uniform in [{kd_lo:g}, {kd_hi:g}] N·s/m,",
+        f"each link length ± {plan.LENGTH_DELTA * 100:g} cm, θ0 ± {plan.THETA0_DELTA:g} rad per joint,",
+        f"force-sensor noise σ uniform in [{nz_lo:g}, {nz_hi:g}] N. The controller starts from the",
+        "scenario's estimates every time. Success: finished without diverging,",
         f"force RMSE < {force_max:g} N and tangential RMSE < {pos_max * 1e3:g} mm over the steady state,",
         f"no joint angle or velocity limit exceeded by more than {limit_tol:g}; fallbacks allowed.",
         "",
@@ -137,23 +140,20 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
             parts.append(f"{nd} runs diverge, all with k_p ≥ {dv['stiffness_true'].min():.0f} N/m, "
                          f"after {int(dv['steps'].min())}–{int(dv['steps'].max())} steps")
         lines.append(" ".join(parts).rstrip(";.") + ".")
+    lines += ["", "## Which criterion fails most", ""]
+    top = {}
+    for s in solvers:
+        f = fails[sweep["solver"] == s]
+        counts = {c: int(f[c].sum()) for c in CRITERIA_NAMES}
+        worst = max(CRITERIA_NAMES, key=lambda c: counts[c])
+        top[s] = worst if counts[worst] else None
+        listed = ", ".join(f"{c} {counts[c]}" for c in CRITERIA_NAMES if counts[c])
+        lines.append(f"- **{s}**: " + (f"{worst} fails most ({counts[worst]} of {len(f)} samples; "
+                                       f"all failures: {listed})." if counts[worst] else "no criterion fails."))
+    named = {v for v in top.values() if v}
+    if len(named) == 1 and all(top.values()) and len(solvers) > 1:
+        lines.append(f"- The same criterion, {named.pop()}, fails most for every backend.")
     lines += [
-        "",
-        "## Why",
-        "",
-        "- The force criterion is the one that fails most, for every backend alike (table",
-        "  above): the cause is the adaptation, not the solver. The admittance settles at",
-        "  s = F_d/K̂p, so the force is k_p·F_d/K̂p until K̂p has converged, and with the chapter's",
-        "  gains K̂p learns at Γ₁s² ≈ 0.1/s (NOTES.md): the force RMSE follows the stiffness",
-        "  mismatch (table by stiffness). A run of a few seconds cannot meet < 1 N from a 2× mismatch.",
-        "- The exact QP backends track to micrometres except on samples with many infeasible",
-        "  steps, where the loop applies the least-squares compromise inside the box: tracking is",
-        "  given up to keep the bounds, and the fallbacks are counted.",
-        "- The RNN keeps every bound by construction (ω is a convex combination of projections) but",
-        "  lags the admittance reference (ε = 2 ms, slowest mode ε/σ²): on stiff surfaces the lag",
-        "  makes the contact chatter and tracking and force degrade.",
-        "- PJMI ignores the box: it exceeds the velocity limits on nearly every sample and can",
-        "  diverge at impact on stiff surfaces — §3.4.2's finding, across the range of unknowns.",
         "",
         "Files: `sweep.csv` (one row per sample × solver: the sampled values, the summary.csv",
         "metrics, `kp_err_rel_final`, `kd_err_rel_final`, `diverged`, `success`, `error`),",

@@ -18,9 +18,10 @@ K̂d(0), â(0) stay the scenario's: only the *truth* moves), and writes
 - ``robustness.csv``: per solver, n, successes, the success rate with its 95 % Wilson interval,
   errors, divergences, mean fallback steps, and the median and worst of each metric.
 
-Success (:func:`is_success`): the run finished (no error, not diverged), the steady-state force
-RMSE (true contact force) < 1 N, the steady-state tangential RMSE < 2 mm, and no joint angle or
-velocity limit violated by more than 1e-6 at any step. Fallback steps of QP backends on
+Success (:func:`is_success`, thresholds in :mod:`forceqp.criteria`): the run finished (no
+error, not diverged), the steady-state force RMSE (true contact force) is below
+``force_rmse_max_n``, the steady-state tangential RMSE below ``pos_rmse_max_m``, and no joint
+angle or velocity limit is violated by more than ``bound_tol`` at any step. Fallback steps of QP backends on
 infeasible steps (3.10 has no solution) are allowed and counted separately.
 
 Determinism. Sample i's seed is drawn from ``numpy.random.SeedSequence(seed).spawn(i + 1)[i]``
@@ -29,37 +30,32 @@ executor or on the order of execution; a run is a pure function of (scenario, sa
 profile, duration), and the rows are sorted by (sample, solver). The same seed therefore gives
 the same rows on local processes and on a Dask cluster (timing columns aside).
 
-Execution goes through :class:`concurrent.futures.Executor`: a local ``ProcessPoolExecutor``
-on all cores by default, or a Dask ``distributed`` client's ``get_executor()`` with
-``--scheduler tcp://host:port``. At most ``jobs`` tasks are in flight at a time. Each finished
-task is stored atomically in ``DIR/tasks/`` (temporary file, then ``os.replace``) with a
-fingerprint of the sweep's configuration; a rerun with the same arguments skips every stored
-(sample, solver) pair. A task that raises becomes a row with its ``error``; a task that kills its
-worker (``BrokenProcessPool``) is isolated — the tasks that were in flight are rerun one by one
-in fresh single-worker pools, the culprit becomes an error row, and the sweep goes on in a new
-pool. The final CSVs are written atomically too.
+Execution and storage are :mod:`forceqp.runner`'s: each (sample, solver) is one task whose
+record ``DIR/tasks/<sample>-<solver>.json`` holds its row and a fingerprint of the sweep's
+configuration (scenario, seed, profile, accuracy); a rerun with the same arguments runs only
+the tasks without a matching record. Tasks run in this process (``jobs = 1``), on local
+processes (default: every core) or on a Dask cluster (``--scheduler tcp://host:port``). A task
+that raises or kills its worker becomes a row with its ``error`` and the sweep goes on. The
+final CSVs are written atomically.
 """
 
 from __future__ import annotations
 
-import argparse
-import concurrent.futures as cf
 import dataclasses
-import hashlib
-import json
 import math
 import os
-import shlex
-import sys
 import time
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .errors import ForceQPError, OutputError, SettingError
+from . import metrics, runner
+from .criteria import CRITERIA
+from .errors import SettingError
+from .io import atomic_write_text, check_writable_target, ensure_dir
+from .provenance import cpu_model
 from .scenario import Scenario, load_scenario
 
 # --------------------------------------------------------------------------------------
@@ -77,11 +73,6 @@ SAMPLE_COLUMNS: tuple[str, ...] = (
     + tuple(f"theta0_{j}" for j in range(1, 8))
     + ("noise_std",)
 )
-
-#: Success thresholds (see :func:`is_success`).
-FORCE_RMSE_MAX_N = 1.0
-POS_RMSE_MAX_M = 2e-3
-LIMIT_TOL = 1e-6
 
 #: Columns that measure time (they differ between runs and executors).
 TIMING_COLUMNS = ("setup_us", "solve_us_median", "solve_us_p99", "solve_us_max",
@@ -156,52 +147,28 @@ def draw_samples(scenario: Scenario, n: int, seed: int = 0) -> list[Sample]:
 
 @dataclass(frozen=True)
 class SweepTask:
-    """Everything a worker needs (picklable; no file access on the worker)."""
+    """Everything a worker needs for one (sample, solver) run (picklable; no file access)."""
 
     scenario: Scenario          # the base scenario (duration already applied)
     sample: Sample
     solver: str
     profile: str
-    fingerprint: str
     accuracy: bool = False      # run the per-step accuracy check against ``reference``
 
     @property
-    def key(self) -> tuple[int, str]:
-        return (self.sample.index, self.solver)
+    def key(self) -> str:
+        return f"{self.sample.index}/{self.solver}"
 
-
-def _metric_columns() -> tuple[str, ...]:
-    from . import metrics
-
-    return tuple(metrics.SUMMARY_COLUMNS)
-
-
-def _summary(trace: Any, scenario: Scenario, solver: str, profile: str,
-             accuracy: Any = None) -> dict[str, Any]:
-    """The summary.csv row of a trace, from :func:`forceqp.metrics.summarize`."""
-    from . import metrics
-
-    acc = None if accuracy is None else {"sol_err": accuracy.sol_err, "obj_gap": accuracy.obj_gap}
-    return dict(metrics.summarize(trace, metrics.scenario_info(scenario), solver=solver,
-                                  profile=profile, accuracy=acc))
+    @property
+    def record(self) -> str:
+        """The task's record under the sweep folder."""
+        return f"tasks/{self.sample.index:06d}-{runner.safe_name(self.solver)}.json"
 
 
 def is_success(row: dict[str, Any]) -> bool:
-    """Success of one run (module docstring): finished, force RMSE < 1 N, tangential RMSE
-    < 2 mm, no joint angle/velocity limit violated by more than 1e-6."""
-    if row.get("error") or row.get("diverged"):
-        return False
-
-    def val(k: str) -> float:
-        v = row.get(k)
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            return math.nan
-
-    f, p = val("force_rmse_n"), val("pos_rmse_m")
-    av, vv = val("max_angle_violation_rad"), val("max_velocity_violation_rad_s")
-    return bool(f < FORCE_RMSE_MAX_N and p < POS_RMSE_MAX_M and av <= LIMIT_TOL and vv <= LIMIT_TOL)
+    """Success of one run: :meth:`forceqp.criteria.Criteria.success` with the project's
+    criteria (finished, force RMSE < 1 N, tangential RMSE < 2 mm, bounds kept to 1e-6)."""
+    return CRITERIA.success(row)
 
 
 def _base_row(task: SweepTask) -> dict[str, Any]:
@@ -233,9 +200,12 @@ def run_task(task: SweepTask) -> dict[str, Any]:
             from .accuracy import AccuracyObserver
 
             acc = AccuracyObserver(sc.steps)
-        trace = Simulation(sc, task.solver, profile=task.profile).run(observer=acc)
+        trace = Simulation(sc, task.solver, profile=task.profile).run(
+            observer=acc, progress=lambda done, total: runner.report_steps(done))
         row = _base_row(task)
-        row.update(_summary(trace, sc, task.solver, task.profile, acc))
+        accuracy = None if acc is None else {"sol_err": acc.sol_err, "obj_gap": acc.obj_gap}
+        row.update(metrics.summarize(trace, metrics.scenario_info(sc), solver=task.solver,
+                                     profile=task.profile, accuracy=accuracy))
         kp, kd = float(row.get("kp_hat_final", math.nan)), float(row.get("kd_hat_final", math.nan))
         row["kp_err_rel_final"] = abs(kp - task.sample.stiffness) / task.sample.stiffness
         row["kd_err_rel_final"] = abs(kd - task.sample.damping) / task.sample.damping
@@ -248,64 +218,11 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     return row
 
 
-# --------------------------------------------------------------------------------------
-# storage
-
-
-def _fingerprint(scenario: Scenario, seed: int, profile: str, accuracy: bool) -> str:
-    """Hash of everything a task's result depends on besides (sample index, solver)."""
-
-    def plain(v: Any) -> Any:
-        if isinstance(v, np.ndarray):
-            return v.tolist()
-        if isinstance(v, dict):
-            return {k: plain(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [plain(x) for x in v]
-        if isinstance(v, (np.floating, np.integer)):
-            return v.item()
-        return v
-
-    d = plain(dataclasses.asdict(scenario))
-    d.pop("source", None)
-    from . import __version__
-
-    blob = json.dumps({"scenario": d, "seed": int(seed), "profile": profile,
-                       "accuracy": bool(accuracy), "version": __version__},
-                      sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def _task_path(out: Path, key: tuple[int, str]) -> Path:
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in key[1])
-    return out / "tasks" / f"{key[0]:06d}-{safe}.json"
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (:func:`forceqp.io.atomic_write_text`: temporary
-    file in the same folder, fsync, then ``os.replace``)."""
-    from .io import atomic_write_text
-
-    atomic_write_text(path, text)
-
-
-def _store(out: Path, task: SweepTask, row: dict[str, Any]) -> None:
-    doc = {"fingerprint": task.fingerprint, "sample": task.sample.index, "solver": task.solver,
-           "row": row}
-    write_atomic(_task_path(out, task.key), json.dumps(doc, allow_nan=True))
-
-
-def _load(out: Path, task: SweepTask) -> dict[str, Any] | None:
-    p = _task_path(out, task.key)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if (not isinstance(doc, dict) or doc.get("fingerprint") != task.fingerprint
-            or doc.get("sample") != task.sample.index or doc.get("solver") != task.solver):
-        return None
-    row = doc.get("row")
-    return row if isinstance(row, dict) else None
+def sweep_fingerprint(scenario: Scenario, seed: int, profile: str, accuracy: bool) -> str:
+    """What a task's result depends on besides (sample index, solver)."""
+    sc = runner.plain(scenario)
+    sc.pop("source", None)
+    return runner.fingerprint(sc, int(seed), profile, bool(accuracy))
 
 
 # --------------------------------------------------------------------------------------
@@ -315,7 +232,7 @@ def _load(out: Path, task: SweepTask) -> dict[str, Any] | None:
 def sweep_columns() -> list[str]:
     """Column order of sweep.csv."""
     cols = ["sample", "seed", *SAMPLE_COLUMNS]
-    for c in _metric_columns():
+    for c in metrics.SUMMARY_COLUMNS:
         if c not in cols:
             cols.append(c)
     cols += ["kp_err_rel_final", "kd_err_rel_final", "diverged", "success", "error"]
@@ -383,142 +300,18 @@ def robustness_table(sweep):
     return pd.DataFrame(out)
 
 
-# --------------------------------------------------------------------------------------
-# execution
-
-
-def _limit_threads() -> None:
-    """One BLAS/OpenMP thread per worker process (tasks are single-threaded, workers = cores)."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-
-
-class _Progress:
-    def __init__(self, total: int, quiet: bool) -> None:
-        self.total, self.quiet, self.done = total, quiet, 0
-        self.t0 = time.monotonic()
-        self.tty = sys.stderr.isatty()
-        self.every = max(1, total // 50)
-
-    def step(self, task: SweepTask, row: dict[str, Any]) -> None:
-        self.done += 1
-        if self.quiet:
-            return
-        if not self.tty and self.done % self.every and self.done != self.total:
-            return
-        el = time.monotonic() - self.t0
-        rem = el / self.done * (self.total - self.done)
-        tag = " ERROR" if row.get("error") else ""
-        msg = (f"sweep {self.done}/{self.total}  sample {task.sample.index} {task.solver}{tag}  "
-               f"elapsed {el:6.0f} s  remaining ~{rem:6.0f} s")
-        print(("\r" + msg) if self.tty else msg, end="" if self.tty else "\n", file=sys.stderr,
-              flush=True)
-
-    def close(self) -> None:
-        if self.tty and not self.quiet and self.total:
-            print(file=sys.stderr, flush=True)
-
-
-def _run_in_pool(make_executor: Callable[[], cf.Executor], tasks: list[SweepTask], jobs: int,
-                 task_fn: Callable[[SweepTask], dict[str, Any]],
-                 finish: Callable[[SweepTask, dict[str, Any]], None]
-                 ) -> tuple[list[SweepTask], list[SweepTask]]:
-    """Run ``tasks`` on a fresh executor with at most ``jobs`` in flight.
-
-    Returns ``(suspects, unstarted)``: empty lists when everything finished; after a process
-    pool broke, the tasks that were in flight then (one of them killed its worker) and the
-    tasks not submitted yet. Every other task has been passed to ``finish``.
-    """
-    queue = list(reversed(tasks))
-    inflight: dict[cf.Future, SweepTask] = {}
-    broken: list[SweepTask] = []
-    ex = make_executor()
-    try:
-        while queue or inflight:
-            while queue and len(inflight) < jobs:
-                t = queue.pop()
-                try:
-                    inflight[ex.submit(task_fn, t)] = t
-                except BrokenProcessPool:  # the pool is gone; in-flight futures fail with it
-                    queue.append(t)
-                    if not inflight:
-                        broken.append(queue.pop())
-                    break
-            if not inflight:
-                break
-            done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
-            for fut in done:
-                t = inflight.pop(fut)
-                try:
-                    row = fut.result()
-                except BrokenProcessPool:
-                    broken.append(t)
-                    continue
-                except Exception as exc:  # raised on the worker or lost with it (Dask)
-                    row = error_row(t, f"{type(exc).__name__}: {exc}")
-                finish(t, row)
-            if broken:
-                for fut, t in inflight.items():  # they fail with the pool (or just finished)
-                    try:
-                        finish(t, fut.result())
-                    except BrokenProcessPool:
-                        broken.append(t)
-                    except Exception as exc:
-                        finish(t, error_row(t, f"{type(exc).__name__}: {exc}"))
-                inflight.clear()
-                break
-    finally:
-        try:
-            ex.shutdown(wait=True, cancel_futures=True)
-        except TypeError:  # distributed's ClientExecutor.shutdown(wait) has no cancel_futures
-            ex.shutdown(wait=True)
-    unstarted = [t for t in reversed(queue) if t not in broken]
-    return broken, unstarted
-
-
-def execute(tasks: Sequence[SweepTask], *, jobs: int | None, scheduler: str | None,
-            task_fn: Callable[[SweepTask], dict[str, Any]],
-            finish: Callable[[SweepTask, dict[str, Any]], None]) -> None:
-    """Run every task through a ``concurrent.futures.Executor`` (see the module docstring)."""
-    if not tasks:
-        return
-    if scheduler:
-        from distributed import Client
-
-        try:
-            client = Client(scheduler, timeout="30s")
-        except Exception as exc:
-            raise OutputError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
-        try:
-            threads = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
-            limit = jobs or max(2, 2 * threads)
-            suspects, unstarted = _run_in_pool(lambda: client.get_executor(pure=False), list(tasks),
-                                               limit, task_fn, finish)
-            for t in suspects + unstarted:  # a Dask executor does not break like a process pool
-                finish(t, error_row(t, "task lost by the Dask executor"))
-        finally:
-            client.close()
-        return
-    _limit_threads()
-    jobs = jobs or os.cpu_count() or 1
-    pending = list(tasks)
-    while pending:
-        suspects, pending = _run_in_pool(lambda: cf.ProcessPoolExecutor(max_workers=jobs), pending,
-                                         jobs, task_fn, finish)
-        for t in suspects:  # isolate the task that killed its worker: rerun each one alone
-            again, _ = _run_in_pool(lambda: cf.ProcessPoolExecutor(max_workers=1), [t], 1,
-                                    task_fn, finish)
-            if again:
-                finish(t, error_row(t, "BrokenProcessPool: the worker process died while running "
-                                       "this task (killed or crashed)"))
-
-
 @dataclass
 class SweepResult:
     sweep: Any          # pandas DataFrame (sweep.csv)
     robustness: Any     # pandas DataFrame (robustness.csv)
     ran: int            # tasks run in this call
     reused: int         # tasks taken from DIR/tasks/
+
+
+def _int_arg(value: Any, name: str, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise SettingError(f"--{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
 
 
 def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], out: str | Path, *,
@@ -532,10 +325,10 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     Args:
         scenario: a Scenario, shipped name or TOML path.
         samples: N ≥ 1 samples; solvers: backend names (validated before anything runs).
-        out: output folder (created); per-task results go to ``out/tasks/``.
+        out: output folder (created); per-task records go to ``out/tasks/``.
         duration: override the scenario's duration (s); seed: master seed.
-        jobs: local worker processes (default: all cores); scheduler: ``tcp://host:port`` of a
-            Dask scheduler (then the tasks go to that cluster).
+        jobs: local worker processes (default: all cores; 1: in this process); scheduler:
+            ``tcp://host:port`` of a Dask scheduler (then the tasks go to that cluster).
         accuracy: also run the per-step accuracy check against ``reference``
             (:class:`forceqp.accuracy.AccuracyObserver`; it about doubles the cost). Without
             it the columns sol_err_median, sol_err_max and obj_gap_median are NaN.
@@ -546,129 +339,58 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
         ScenarioError, UnknownSolverError, SettingError, OutputError (nothing written then).
     """
     from . import solvers as registry
+    from .robustness_report import reading
 
     sc = load_scenario(scenario).with_overrides(duration=duration)
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
-        raise SettingError(f"--samples must be an integer >= 1, got {samples!r}")
+    samples = _int_arg(samples, "samples", 1)
     if not solvers:
         raise SettingError("no solvers given (--solvers NAME ...)")
     if len(set(solvers)) != len(solvers):
         raise SettingError(f"a solver is listed twice: {' '.join(solvers)}")
     for name in solvers:
         registry.make(name, profile=profile)  # unknown solver/profile → typed error
-    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer))
-                             or jobs < 1):
-        raise SettingError(f"--jobs must be an integer >= 1, got {jobs!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise SettingError(f"--seed must be an integer >= 0, got {seed!r}")
+    jobs = None if jobs is None else _int_arg(jobs, "jobs", 1)
+    seed = _int_arg(seed, "seed", 0)
     out = Path(out)
-    _prepare_out(out)
+    check_writable_target(out)
+    ensure_dir(out / "tasks")
 
     t_start = time.monotonic()
-    fp = _fingerprint(sc, seed, profile, accuracy)
-    tasks = [SweepTask(sc, smp, name, profile, fp, bool(accuracy))
-             for smp in draw_samples(sc, int(samples), int(seed)) for name in solvers]
-    rows: dict[tuple[int, str], dict[str, Any]] = {}
+    fp = sweep_fingerprint(sc, seed, profile, accuracy)
+    store = runner.Store(out)
+    tasks = [runner.Task(key=st.key, record=st.record, fingerprint=fp, spec=st, weight=sc.steps,
+                         label=f"sample {st.sample.index} {st.solver}")
+             for st in (SweepTask(sc, smp, name, profile, bool(accuracy))
+                        for smp in draw_samples(sc, samples, seed) for name in solvers)]
+    rows: dict[str, dict[str, Any]] = {}
     todo = []
     for t in tasks:
-        r = _load(out, t)
-        if r is None:
-            todo.append(t)
+        doc = store.load(t)
+        if doc is not None and isinstance(doc.get("row"), dict):
+            rows[t.key] = doc["row"]
         else:
-            rows[t.key] = r
-    progress = _Progress(len(todo), quiet)
+            todo.append(t)
 
-    def finish(t: SweepTask, row: dict[str, Any]) -> None:
+    def finish(t: runner.Task, row: dict[str, Any]) -> None:
         row.setdefault("success", int(is_success(row)))
         rows[t.key] = row
-        _store(out, t, row)
-        progress.step(t, row)
+        store.save(t, {"row": row})
 
-    execute(todo, jobs=None if jobs is None else int(jobs), scheduler=scheduler, task_fn=task_fn, finish=finish)
+    progress = runner.Progress(todo, quiet=quiet)
+    runner.execute(todo, task_fn, jobs=jobs, scheduler=scheduler, progress=progress, on_result=finish,
+                   on_error=lambda t, msg: finish(t, error_row(t.spec, msg)))
     progress.close()
     sweep = sweep_table(rows[t.key] for t in tasks)
     rob = robustness_table(sweep)
-    write_atomic(out / "sweep.csv", sweep.to_csv(index=False))
-    write_atomic(out / "robustness.csv", rob.to_csv(index=False))
-    from .bench import cpu_model
-    from .robustness_report import reading
-
+    atomic_write_text(out / "sweep.csv", sweep.to_csv(index=False))
+    atomic_write_text(out / "robustness.csv", rob.to_csv(index=False))
     if command is None:
         command = (f"forceqp sweep {scenario if isinstance(scenario, str) else sc.name} "
                    f"--samples {samples} --solvers {' '.join(solvers)}"
                    + (f" --duration {duration:g}" if duration is not None else "")
                    + f" --seed {seed} --profile {profile} --out {out}")
     wall = time.monotonic() - t_start if todo else None
-    write_atomic(out / "READING.md", reading(
-        sweep, rob, command=command, scenario=sc.name, duration=sc.duration,
-        force_max=FORCE_RMSE_MAX_N, pos_max=POS_RMSE_MAX_M, limit_tol=LIMIT_TOL, wall_s=wall,
+    atomic_write_text(out / "READING.md", reading(
+        sweep, rob, command=command, scenario=sc.name, duration=sc.duration, wall_s=wall,
         machine=f"{cpu_model()}, {os.cpu_count()} cores" + (f", {jobs} jobs" if jobs else "")))
     return SweepResult(sweep, rob, ran=len(todo), reused=len(tasks) - len(todo))
-
-
-def _prepare_out(out: Path) -> None:
-    """Check (creating nothing) that ``out`` can be written, then create ``out/tasks``."""
-    from .io import check_writable_target, ensure_dir
-
-    check_writable_target(out)
-    ensure_dir(out / "tasks")
-
-
-# --------------------------------------------------------------------------------------
-# CLI
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``forceqp sweep`` on an argparse subparsers object."""
-    p = subparsers.add_parser(
-        "sweep", help="Monte Carlo sweep over the unknowns (stiffness, damping, lengths, θ0, noise)",
-        description="Draw N samples of the unknowns, run each with every listed backend, write "
-                    "DIR/sweep.csv and DIR/robustness.csv (resumable: finished tasks in DIR/tasks/).")
-    p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
-    p.add_argument("--samples", type=int, required=True, metavar="N", help="number of samples")
-    p.add_argument("--solvers", nargs="+", required=True, metavar="NAME", help="backends to run")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="override the duration (s)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="master seed (default 0)")
-    p.add_argument("--profile", default="default", metavar="P", help="settings profile (default|high)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--jobs", type=int, default=None, metavar="N", help="local worker processes (default: all cores)")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--accuracy", action="store_true",
-                   help="also check every step against the reference (sol_err_*, obj_gap_*; ~2x cost)")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=cmd)
-    return p
-
-
-def cmd(args: argparse.Namespace) -> int:
-    """``forceqp sweep``: returns the exit status (2 on a user error, printed as one line)."""
-    try:
-        t0 = time.monotonic()
-        res = run_sweep(args.scenario, args.samples, args.solvers, args.out,
-                        duration=args.duration, seed=args.seed, jobs=args.jobs,
-                        scheduler=args.scheduler, profile=args.profile, quiet=args.quiet,
-                        accuracy=args.accuracy,
-                        command="forceqp " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-                        if Path(sys.argv[0]).name == "forceqp" else None)
-    except ForceQPError as exc:
-        print(f"forceqp: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    if not args.quiet:
-        print(f"sweep: {res.ran} tasks run, {res.reused} reused, {time.monotonic() - t0:.1f} s; "
-              f"wrote {Path(args.out) / 'sweep.csv'} and {Path(args.out) / 'robustness.csv'}",
-              file=sys.stderr)
-    return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry (``python -m forceqp.sweep ...``), same as ``forceqp sweep ...``."""
-    parser = argparse.ArgumentParser(prog="forceqp")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_parser(sub)
-    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
