@@ -10,7 +10,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+import pytest
 
 from forceqp import bench, metrics
 from forceqp.cli import main
@@ -99,3 +101,28 @@ def test_parallel_jobs_give_the_same_rows(tmp_path):
         t2 = pd.read_csv(cdir / "trace.csv")
         cols = [c for c in t1.columns if c not in ("solve_us", "step_us")]
         pd.testing.assert_frame_equal(t1[cols], t2[cols])
+
+
+def test_steady_state_metrics_match_a_direct_computation_from_the_trace(tmp_path):
+    """pos/force RMSE and max over t >= settle_time, recomputed with numpy from trace.csv."""
+    from forceqp.scenario import load_scenario
+
+    out = tmp_path / "run"
+    assert main(["run", "circle", "--solver", "reference", "--duration", "2.5", "--no-figures",
+                 "--out", str(out)]) == 0
+    sc = load_scenario("circle")
+    trace = pd.read_csv(out / "trace.csv")
+    row = pd.read_csv(out / "summary.csv").iloc[0]
+    ss = trace["t"].to_numpy() >= sc.settle_time - 1e-9
+    assert 0 < ss.sum() < len(trace)
+    n = np.asarray(sc.surface.normal, float)
+    n = n / np.linalg.norm(n)
+    e = trace[["x", "y", "z"]].to_numpy() - trace[["x_d", "y_d", "z_d"]].to_numpy()
+    e_t = np.linalg.norm(e - np.outer(e @ n, n), axis=1)[ss]
+    f = (trace["force_true_n"] - trace["force_d_n"]).to_numpy()[ss]
+    ori = trace["ori_err_rad"].to_numpy()[ss]
+    expect = {"pos_rmse_m": np.sqrt(np.mean(e_t ** 2)), "pos_err_max_m": e_t.max(),
+              "force_rmse_n": np.sqrt(np.mean(f ** 2)), "force_err_max_n": np.abs(f).max(),
+              "ori_rmse_rad": np.sqrt(np.mean(ori ** 2))}
+    for c, v in expect.items():
+        assert row[c] == pytest.approx(v, rel=1e-8), c

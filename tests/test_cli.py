@@ -12,12 +12,24 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from forceqp import bench, metrics
+from forceqp import metrics
 from forceqp.cli import main
 from forceqp.scenario import shipped_scenarios
 from forceqp.trace import COLUMNS
 
 SHIPPED = list(shipped_scenarios())
+#: summary.csv's columns, copied literally from the bench issue (#4, "summary.csv — exact columns"),
+#: not from the code's own constant.
+ISSUE_SUMMARY_COLUMNS = (
+    "scenario, solver, profile, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, ori_rmse_rad, "
+    "force_rmse_n, force_err_max_n, settle_time_s, max_angle_violation_rad, max_velocity_violation_rad_s, "
+    "violation_steps, infeasible_steps, fallback_steps, failures, eq_residual_median, eq_residual_max, "
+    "sol_err_median, sol_err_max, obj_gap_median, solve_us_median, solve_us_p99, solve_us_max, setup_us, "
+    "step_us_median, deadline_misses, peak_qdot_norm, kp_hat_final, kd_hat_final, lengths_err_final_m"
+).split(", ")
+#: meta.json's keys, literally from the bench issue.
+ISSUE_META_KEYS = ["forceqp", "git_commit", "python", "packages", "cpu", "cores", "command", "started",
+                   "settings"]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -27,9 +39,9 @@ def _is_png(p: Path) -> bool:
 
 def _check_summary_file(path: Path, nrows: int) -> pd.DataFrame:
     with open(path, encoding="utf-8") as fh:
-        assert fh.readline().rstrip("\n") == ",".join(metrics.SUMMARY_COLUMNS)
+        assert fh.readline().rstrip("\n") == ",".join(ISSUE_SUMMARY_COLUMNS)
     df = pd.read_csv(path)  # plain read: the dtypes must come out right by themselves
-    assert list(df.columns) == list(metrics.SUMMARY_COLUMNS)
+    assert list(df.columns) == ISSUE_SUMMARY_COLUMNS
     assert len(df) == nrows
     for c, d in metrics.SUMMARY_DTYPES.items():
         if d == "str":
@@ -37,6 +49,33 @@ def _check_summary_file(path: Path, nrows: int) -> pd.DataFrame:
         else:
             assert str(df[c].dtype) == d, (c, df[c].dtype)
     return df
+
+
+def _check_against_trace(row: pd.Series, trace: pd.DataFrame) -> None:
+    """A few summary values recomputed with numpy straight from the trace's columns."""
+    omega = trace[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    status = trace["status"].astype(str).to_numpy()
+    expect = {
+        "steps": len(trace),
+        "step_us_median": np.median(trace["step_us"]),
+        "solve_us_median": np.median(trace["solve_us"]),
+        "solve_us_p99": np.percentile(trace["solve_us"], 99),
+        "solve_us_max": np.max(trace["solve_us"]),
+        "eq_residual_median": np.median(trace["eq_residual"]),
+        "eq_residual_max": np.max(trace["eq_residual"]),
+        "max_angle_violation_rad": np.max(trace["angle_violation"]),
+        "max_velocity_violation_rad_s": np.max(trace["velocity_violation"]),
+        "violation_steps": np.sum((trace["angle_violation"] > 1e-6) | (trace["velocity_violation"] > 1e-6)),
+        "infeasible_steps": np.sum(status == "infeasible"),
+        "failures": np.sum(status != "optimal"),
+        "fallback_steps": np.sum(trace["fallback"] != 0),
+        "deadline_misses": np.sum(trace["step_us"] > 1000.0),
+        "peak_qdot_norm": np.max(np.sqrt((omega ** 2).sum(axis=1))),
+        "kp_hat_final": trace["kp_hat"].iloc[-1],
+        "kd_hat_final": trace["kd_hat"].iloc[-1],
+    }
+    for c, v in expect.items():
+        assert row[c] == pytest.approx(float(v), rel=1e-9, abs=1e-12), c
 
 
 def test_bench_every_shipped_scenario_with_three_backends(tmp_path, capsys):
@@ -53,7 +92,7 @@ def test_bench_every_shipped_scenario_with_three_backends(tmp_path, capsys):
     ref = df[df["solver"] == "reference"]
     assert (ref["sol_err_max"] <= 1e-9).all()
     meta = json.loads((out / "meta.json").read_text())
-    assert list(meta) == list(bench.META_KEYS)
+    assert list(meta) == ISSUE_META_KEYS
     for pkg in ("numpy", "pin", "qpsolvers", "osqp", "proxsuite", "clarabel", "daqp", "quadprog",
                 "piqp", "pandas", "cvxpy"):
         assert pkg in meta["packages"]
@@ -64,8 +103,11 @@ def test_bench_every_shipped_scenario_with_three_backends(tmp_path, capsys):
             cdir = out / sc / solver
             with open(cdir / "trace.csv", encoding="utf-8") as fh:
                 assert fh.readline().rstrip("\n") == ",".join(COLUMNS)
-            assert len(pd.read_csv(cdir / "trace.csv")) == 300
+            trace = pd.read_csv(cdir / "trace.csv")
+            assert len(trace) == 300
             _check_summary_file(cdir / "summary.csv", 1)
+            row = df[(df["scenario"] == sc) & (df["solver"] == solver)].iloc[0]
+            _check_against_trace(row, trace)
         assert _is_png(out / "figures" / f"{sc}.png")
     assert _is_png(out / "figures" / "comparison.png")
     readme = (out / "README.md").read_text()
@@ -86,7 +128,7 @@ def test_run_writes_one_cell_with_settings(tmp_path):
     assert df.loc[0, "solver"] == "osqp" and df.loc[0, "profile"] == "high"
     assert list(pd.read_csv(out / "trace.csv").columns) == list(COLUMNS)
     meta = json.loads((out / "meta.json").read_text())
-    assert list(meta) == list(bench.META_KEYS)
+    assert list(meta) == ISSUE_META_KEYS
     assert meta["settings"]["osqp@high"]["max_iter"] == 2000
     assert _is_png(out / "figures" / "circle.png")
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from forceqp.export import ARRAYS, export_problems, load_problems, main, record_problems
+from forceqp.cli import main
+from forceqp.export import ARRAYS, export_problems, load_problems, record_problems
 from forceqp.solvers.base import Status
 
 DUR = 0.8  # s of circle: the approach (infeasible steps), first contact, tracking

@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 
-from forceqp.robustness_report import criteria, reading
+from forceqp.robustness_report import failing, reading
 from forceqp.sweep import robustness_table
 
 
@@ -26,7 +26,7 @@ def synthetic_sweep():
 
 def test_criteria_and_reading_numbers():
     sweep = synthetic_sweep()
-    fails = criteria(sweep, 1.0, 2e-3, 1e-6)
+    fails = failing(sweep)
     ref = sweep["solver"] == "reference"
     assert fails[ref]["force"].sum() == 2 and fails[~ref]["bounds"].sum() == 4
     assert fails[~ref]["diverged"].sum() == 1
@@ -34,8 +34,20 @@ def test_criteria_and_reading_numbers():
         sweep[col] = 0.0
     rob = robustness_table(sweep)
     text = reading(sweep, rob, command="forceqp sweep x", scenario="circle", duration=10.0,
-                   force_max=1.0, pos_max=2e-3, limit_tol=1e-6, wall_s=12.0, machine="m")
+                   wall_s=12.0, machine="m")
     assert "| reference | 2/4 |" in text and "| pjmi | 0/4 |" in text
     assert "its successes have k_p in 4500–4600 N/m" in text
     assert "1 runs diverge, all with k_p ≥ 20000 N/m" in text
     assert "12 s wall on m" in text
+    # the explanations are computed from the rows: no fixed "Why" text
+    assert "## Why" not in text
+    assert "- **reference**: force fails most (2 of 4 samples; all failures: force 2)." in text
+    assert "- **pjmi**: force fails most (4 of 4 samples; all failures: diverged 1, force 4, " in text
+    assert "bounds 4" in text
+    # and they follow the rows: make pjmi keep its bounds and track force -> another sentence
+    sweep2 = sweep.copy()
+    p = sweep2["solver"] == "pjmi"
+    sweep2.loc[p, "max_velocity_violation_rad_s"] = 0.0
+    sweep2.loc[p, "force_rmse_n"] = 0.1
+    text2 = reading(sweep2, robustness_table(sweep2), command="c", scenario="circle", duration=10.0)
+    assert "- **pjmi**: diverged fails most (1 of 4 samples" in text2

@@ -193,10 +193,9 @@ def run_cell(cell: Cell, out_dir: str | os.PathLike) -> dict[str, Any]:
     from .scenario import load_scenario
 
     sc = load_scenario(cell.scenario).with_overrides(duration=cell.duration, dt=cell.dt)
+    result = simulate_cell(cell)  # bad solver, profile or settings raise here, before any write
     store = runner.Store(fio.ensure_dir(out_dir))
-    task = cell_task(cell, sc)
-    result = simulate_cell(cell)
-    write_cell(store, task, result)
+    write_cell(store, cell_task(cell, sc), result)
     return result["row"]
 
 

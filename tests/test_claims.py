@@ -1,0 +1,111 @@
+"""The chapter's claims as data: verdicts follow the numbers, on synthetic bench evidence.
+
+Each claim is judged on two synthetic matrices written by hand from the chapter's statements
+(§3.4): one where the chapter holds, one where it must not hold. A judge that always answers
+"supported" (or always "not supported") fails here.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from forceqp import claims
+from forceqp.report import claim_lines
+
+SCENARIOS = ("fixed-point-pjmi", "fixed-points", "circle")
+LABELS = ("rnn", "pjmi", "reference")
+
+
+def _estimates(kp_range: float, a_range: float) -> dict:
+    est = {"kp_hat": {"initial": 4500.0, "final": 5000.0, "tail_range": kp_range},
+           "kd_hat": {"initial": 15.0, "final": 20.0, "tail_range": 0.01}}
+    for i in range(1, 5):
+        est[f"a_hat_{i}"] = {"initial": 0.4, "final": 0.4, "tail_range": a_range}
+    return est
+
+
+def matrix(good: bool) -> tuple[list[dict], dict]:
+    """Summary rows and cell records; ``good``: every claim of the chapter holds."""
+    rows, cells = [], {}
+    for sc in SCENARIOS:
+        for lab in LABELS:
+            row = {"scenario": sc, "solver": lab, "profile": "default", "pos_rmse_m": 1e-6,
+                   "settle_time_s": 0.5, "peak_qdot_norm": 3.0, "violation_steps": 0,
+                   "max_angle_violation_rad": 0.0, "max_velocity_violation_rad_s": 0.0,
+                   "lengths_err_final_m": 1e-3}
+            stats = {"peak_qdot_t": 0.1, "angle_excursions": [], "segment_settle_s": [0.45, 0.5],
+                     "ori_settle_0.01rad_s": 0.3, "pos_settle_1mm_s": 0.6,
+                     "estimates": _estimates(kp_range=1.0, a_range=1e-5)}
+            if lab == "pjmi" and sc == "fixed-point-pjmi":
+                row.update(peak_qdot_norm=22.0, violation_steps=500, max_angle_violation_rad=0.3,
+                           max_velocity_violation_rad_s=20.0, settle_time_s=0.3)
+                stats["angle_excursions"] = [{"joint": 6, "side": "upper", "max_excess": 0.3,
+                                              "first_t": 0.25, "last_t": 0.9}]
+            if not good:
+                row["settle_time_s"] = 3.0
+                if lab == "pjmi" and sc == "fixed-point-pjmi":
+                    row.update(peak_qdot_norm=95.0, settle_time_s=float("nan"))
+                    stats["angle_excursions"] = []
+                if lab == "rnn":
+                    row.update(max_velocity_violation_rad_s=0.2, violation_steps=40)
+                stats["segment_settle_s"] = [2.5, 3.0]
+                stats["ori_settle_0.01rad_s"] = 2.0
+                stats["estimates"] = _estimates(kp_range=400.0, a_range=0.05)
+            rows.append(row)
+            cells[(sc, lab)] = {"label": lab, "solver": lab, "is_qp_solver": lab == "reference",
+                                "scenario_info": {"name": sc, "stiffness": 5000.0, "damping": 20.0},
+                                "stats": stats}
+    return rows, cells
+
+
+def verdicts(good: bool) -> dict[str, str]:
+    rows, cells = matrix(good)
+    return {c.says: f.verdict for c, f in claims.evaluate(rows, cells)}
+
+
+def test_every_claim_is_supported_where_the_chapter_holds():
+    v = verdicts(good=True)
+    assert len(v) == len(claims.CLAIMS) == 7
+    assert set(v.values()) == {claims.SUPPORTED}, v
+
+
+def test_every_claim_is_not_supported_where_the_numbers_contradict_it():
+    v = verdicts(good=False)
+    assert set(v.values()) == {claims.NOT_SUPPORTED}, v
+
+
+@pytest.mark.parametrize("peak, verdict", [(9.9, "not supported"), (10.0, "supported"), (40.0, "supported"),
+                                           (40.1, "not supported")])
+def test_the_peak_threshold_is_the_claims_own(peak, verdict):
+    rows, cells = matrix(good=True)
+    next(r for r in rows if r["scenario"] == "fixed-point-pjmi" and r["solver"] == "pjmi")["peak_qdot_norm"] = peak
+    claim = next(c for c in claims.CLAIMS if "peak" in c.says)
+    assert claim.threshold == {"low": 10.0, "high": 40.0}
+    assert claim.evaluate(claims.Evidence(rows, cells)).verdict == verdict
+
+
+def test_partly_supported_and_not_run():
+    rows, cells = matrix(good=True)
+    # θ2 instead of θ6: PJMI breaks a limit, not the one the chapter names
+    cells[("fixed-point-pjmi", "pjmi")]["stats"]["angle_excursions"] = [
+        {"joint": 2, "side": "lower", "max_excess": 0.1, "first_t": 0.3, "last_t": 0.8}]
+    # one backend of three settles too slowly in fixed-points
+    cells[("fixed-points", "rnn")]["stats"]["segment_settle_s"] = [0.4, 2.0]
+    v = {c.says: f.verdict for c, f in claims.evaluate(rows, cells)}
+    assert v["θ6 exceeds its upper bound during 0.2–1 s with PJMI"] == claims.PARTLY
+    assert v["Settling takes ≈ 0.5 s in fixed-points"] == claims.PARTLY
+    only_circle = {k: m for k, m in cells.items() if k[0] == "circle"}
+    v = {c.says: f.verdict for c, f in claims.evaluate([r for r in rows if r["scenario"] == "circle"], only_circle)}
+    assert v["PJMI's peak joint speed ‖θ̇‖ is ≈ 20 rad/s"] == claims.NOT_RUN
+    assert v["Settling takes ≈ 0.5 s in fixed-points"] == claims.NOT_RUN
+
+
+def test_the_report_renders_verdict_numbers_and_measurement():
+    rows, cells = matrix(good=False)
+    lines = claim_lines(rows, cells)
+    assert len(lines) == len(claims.CLAIMS)
+    peak = next(x for x in lines if "peak joint speed" in x)
+    assert "— not supported: peak 95 rad/s" in peak and "within [10, 40] rad/s" in peak
+    bounds = next(x for x in lines if "keep every bound" in x)
+    assert "`rnn` on `circle`: angle 0 rad, velocity 0.2 rad/s over 40 steps" in bounds
+    assert "≤ 1e-06" in bounds
