@@ -109,6 +109,14 @@ def safe_name(name: str) -> str:
 # the store
 
 
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return value.item()
+    return str(value)
+
+
 class Store:
     """Task records under ``root``: ``root/<task.record>`` = ``{"key", "fingerprint", ...}``.
 
@@ -135,10 +143,12 @@ class Store:
         return doc
 
     def save(self, task: Task, result: Mapping[str, Any]) -> None:
-        """Write the task's record: its key, fingerprint and ``result``'s items."""
+        """Write the task's record: its key, fingerprint and ``result``'s items (JSON with
+        NaN and ±Infinity as Python's json writes them, so numbers read back as numbers)."""
         p = self.path(task)
         fio.ensure_dir(p.parent)
-        fio.write_json(p, {"key": task.key, "fingerprint": task.fingerprint, **dict(result)})
+        doc = {"key": task.key, "fingerprint": task.fingerprint, **dict(result)}
+        fio.atomic_write_text(p, json.dumps(doc, indent=1, allow_nan=True, default=_json_default) + "\n")
 
     def pending(self, tasks: Sequence[Task], rerun: bool = False) -> list[Task]:
         """The tasks that are not done (all of them with ``rerun``)."""
