@@ -126,3 +126,33 @@ def test_steady_state_metrics_match_a_direct_computation_from_the_trace(tmp_path
               "ori_rmse_rad": np.sqrt(np.mean(ori ** 2))}
     for c, v in expect.items():
         assert row[c] == pytest.approx(v, rel=1e-8), c
+
+
+def test_bench_on_a_dask_scheduler_gives_the_rows_of_the_local_run(tmp_path, capsys):
+    from distributed import LocalCluster
+
+    scen, solvers = ["fixed-points"], ["reference", "pjmi"]
+    bench.run_bench(scen, solvers, duration=0.3, out=tmp_path / "local", quiet=True, figures=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        code = main(["bench", "--scenarios", *scen, "--solvers", *solvers, "--duration", "0.3",
+                     "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "dask"),
+                     "--quiet", "--no-figures"])
+        assert code == 0, capsys.readouterr().err
+    a = metrics.read_summary(tmp_path / "local" / "summary.csv")
+    b = metrics.read_summary(tmp_path / "dask" / "summary.csv")
+    assert list(a["solver"]) == solvers == list(b["solver"])
+    pd.testing.assert_frame_equal(a[CONTROL_COLUMNS], b[CONTROL_COLUMNS])
+    for s in solvers:
+        t1 = pd.read_csv(tmp_path / "local" / "fixed-points" / s / "trace.csv")
+        t2 = pd.read_csv(tmp_path / "dask" / "fixed-points" / s / "trace.csv")
+        cols = [c for c in t1.columns if c not in ("solve_us", "step_us")]
+        pd.testing.assert_frame_equal(t1[cols], t2[cols])
+
+
+def test_bench_scheduler_that_cannot_be_reached_is_one_line_exit_2(tmp_path, capsys):
+    code = main(["bench", "--scenarios", "fixed-points", "--solvers", "reference", "--duration", "0.1",
+                 "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "scheduler" in err[0]
+    assert not (tmp_path / "o").exists()

@@ -285,6 +285,7 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
         raise ForceQPError(f"--jobs must be >= 1, got {jobs}")
     cells = plan(scenarios, solver_names, profiles, duration)
     fio.check_writable_target(out)
+    runner.check_scheduler(scheduler)
     out = fio.ensure_dir(out)
     fio.remove_stale_temp(out)
     stream = stream if stream is not None else sys.stderr

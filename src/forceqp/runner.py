@@ -329,6 +329,22 @@ def _run_in_pool(make_executor: Callable[[], cf.Executor], tasks: list[Task], li
     return broken, unstarted
 
 
+def _connect(scheduler: str) -> Any:
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout="30s")
+    except Exception as exc:
+        raise OutputError(f"cannot connect to the Dask scheduler at {scheduler}: {_message(exc)}") from None
+
+
+def check_scheduler(scheduler: str | None) -> None:
+    """Raise :class:`OutputError` now (before a plan writes anything) if ``scheduler`` is given
+    and cannot be reached."""
+    if scheduler:
+        _connect(scheduler).close()
+
+
 def execute(tasks: Sequence[Task], fn: Callable[[Any], Any], *, on_result: Callable[[Task, Any], None],
             on_error: Callable[[Task, str], None], jobs: int | None = 1, scheduler: str | None = None,
             progress: Progress | None = None) -> None:
@@ -363,12 +379,7 @@ def execute(tasks: Sequence[Task], fn: Callable[[Any], Any], *, on_result: Calla
             progress.finish(t, failed=True)
 
     if scheduler:
-        from distributed import Client
-
-        try:
-            client = Client(scheduler, timeout="30s")
-        except Exception as exc:
-            raise OutputError(f"cannot connect to the Dask scheduler at {scheduler}: {_message(exc)}") from None
+        client = _connect(scheduler)
         try:
             threads = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
             limit = jobs or max(2, 2 * threads)

@@ -353,6 +353,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     seed = _int_arg(seed, "seed", 0)
     out = Path(out)
     check_writable_target(out)
+    runner.check_scheduler(scheduler)
     ensure_dir(out / "tasks")
 
     t_start = time.monotonic()
