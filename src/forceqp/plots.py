@@ -31,6 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import io as fio
+from .criteria import CRITERIA
 from .errors import ForceQPError
 
 _FLOOR = 1e-16
@@ -148,7 +149,7 @@ def plot_scenario(cells: Sequence[dict[str, Any]], path: Path) -> Path:
     ax_kd.axhline(info["damping"], color="gray", ls=":", lw=1)
     for v in info["lengths"]:
         ax[6].axhline(v, color="k", ls=":", lw=0.8)
-    ax[0].axhline(0.005, color="gray", ls=":", lw=0.8)
+    ax[0].axhline(CRITERIA.settle_band_m, color="gray", ls=":", lw=0.8)
     titles = ["(a) tangential position error ‖P_t(x − x_d)‖ (m)", "(b) orientation error (rad)",
               "(c) contact force F (N), F_d dashed", "(d) joint angles θ (rad), limits dashed",
               "(e) joint velocities ω (rad/s), limits dashed", "(f) K̂p (solid, N/m), K̂d (dashed, right, N·s/m)",

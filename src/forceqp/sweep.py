@@ -167,7 +167,7 @@ class SweepTask:
 
 def is_success(row: dict[str, Any]) -> bool:
     """Success of one run: :meth:`forceqp.criteria.Criteria.success` with the project's
-    criteria (finished, force RMSE < 1 N, tangential RMSE < 2 mm, bounds kept to 1e-6)."""
+    criteria (finished, force and tangential RMSE under their thresholds, bounds kept)."""
     return CRITERIA.success(row)
 
 
