@@ -262,13 +262,14 @@ def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequen
 
 def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str] | None = None,
               profiles: Sequence[str] = ("default",), duration: float | None = None,
-              out: str | os.PathLike = "results", jobs: int = 1, rerun: bool = False,
+              out: str | os.PathLike = "results", jobs: int | None = None, rerun: bool = False,
               quiet: bool = False, figures: bool = True, command: str | None = None,
               stream: TextIO | None = None, scheduler: str | None = None) -> BenchResult:
     """Run the matrix (see module docstring); return the rows and what ran.
 
-    ``jobs``: local worker processes (1: in this process); ``scheduler``: address of a Dask
-    scheduler (``tcp://host:port``) to run the cells on instead.
+    ``jobs``: local worker processes (default 1: in this process); ``scheduler``: address of a
+    Dask scheduler (``tcp://host:port``) to run the cells on instead (``jobs`` then caps the
+    cells in flight; default twice the cluster's threads).
 
     Raises :class:`~forceqp.errors.ForceQPError` for bad arguments before writing anything.
     A cell that raises is reported in ``failed`` (its folder has no summary.csv) and the
@@ -281,8 +282,10 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
     scenarios = list(scenarios) if scenarios else list(shipped_scenarios())
     solver_names = list(solver_names) if solver_names else list(DEFAULT_SOLVERS)
     profiles = list(dict.fromkeys(profiles or ("default",)))
-    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1):
         raise ForceQPError(f"--jobs must be >= 1, got {jobs}")
+    if jobs is None and not scheduler:
+        jobs = 1
     cells = plan(scenarios, solver_names, profiles, duration)
     fio.check_writable_target(out)
     runner.check_scheduler(scheduler)
@@ -320,10 +323,10 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
     if figures and rows:
         from . import plots
 
-        plots.plot_dir(out, jobs=jobs)
+        plots.plot_dir(out, jobs=jobs or 1)
     from . import report
 
     report.write_readme(out, wall_s=time.perf_counter() - t0, ran=result.ran, skipped=result.skipped,
-                        jobs=jobs, failed=failed)
+                        jobs=jobs, failed=failed, scheduler=scheduler)
     result.wall_s = time.perf_counter() - t0
     return result

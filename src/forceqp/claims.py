@@ -182,7 +182,8 @@ def _bounds_kept(c: Claim, ev: Evidence) -> Finding:
             beyond.append(item)
     names = ", ".join(f"`{lab}`" for lab in labels)
     if not beyond and not within:
-        return Finding(SUPPORTED, f"{names} keep every bound in every scenario run")
+        verb = "keeps" if len(labels) == 1 else "keep"
+        return Finding(SUPPORTED, f"{names} {verb} every bound in every scenario run")
     return Finding(NOT_SUPPORTED if beyond else PARTLY, f"{names}; " + "; ".join(beyond + within))
 
 

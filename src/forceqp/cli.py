@@ -173,7 +173,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
     res = bench.run_bench(scenarios=args.scenarios, solver_names=args.solvers, profiles=args.profile,
-                          duration=args.duration, out=args.out, jobs=args.jobs or 1, rerun=args.rerun,
+                          duration=args.duration, out=args.out, jobs=args.jobs, rerun=args.rerun,
                           quiet=args.quiet, figures=not args.no_figures, command=args.command_line,
                           scheduler=args.scheduler)
     if not args.quiet:

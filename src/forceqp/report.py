@@ -56,7 +56,7 @@ def claim_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mapp
 
 def write_readme(folder: str | Path, wall_s: float | None = None, ran: int | None = None,
                  skipped: int | None = None, jobs: int | None = None,
-                 failed: list[tuple[str, str]] | None = None) -> Path:
+                 failed: list[tuple[str, str]] | None = None, scheduler: str | None = None) -> Path:
     """Generate ``folder/README.md`` from summary.csv, meta.json and the cells' cell.json."""
     from .bench import REGENERATE_COMMAND, load_cells
     from .metrics import read_summary
@@ -73,7 +73,8 @@ def write_readme(folder: str | Path, wall_s: float | None = None, ran: int | Non
     lines.append(f"- Command: `{meta.get('command', 'forceqp bench')}` (started {meta.get('started', '?')}).")
     if wall_s is not None:
         extra = f", {ran} cells run, {skipped} reused from an earlier run" if ran is not None else ""
-        lines.append(f"- Wall time of that invocation: {wall_s:.1f} s with --jobs {jobs}{extra}; "
+        where = f"on the Dask scheduler {scheduler}" if scheduler else f"with --jobs {jobs}"
+        lines.append(f"- Wall time of that invocation: {wall_s:.1f} s {where}{extra}; "
                      f"the cells' own run times sum to {total_cell_s:.1f} s (simulation with the accuracy check "
                      "against `reference` on every step, trace and files).")
     lines.append(f"- Regenerate from scratch: `{REGENERATE_COMMAND}` (default matrix, writes `results/`); "
