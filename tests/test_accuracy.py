@@ -15,7 +15,7 @@ import scipy.sparse as sp
 
 from forceqp.accuracy import AccuracyObserver
 from forceqp.scenario import load_scenario
-from forceqp.simulator import Simulation
+from forceqp.loop import Simulation
 
 
 class Recorder:
