@@ -140,11 +140,15 @@ class Simulation:
             self.backend = solver
             self.solver_name = solver.name
         else:
-            self.backend = solvers.make(solver, profile=profile, **dict(settings or {}))
+            given = dict(settings or {})
+            declared = solvers.backend_class(solver).SETTINGS  # the loop's facts, if it takes them
+            for key, value in (("dt", sc.dt), ("epsilon", sc.controller.epsilon)):
+                if key in declared:
+                    given.setdefault(key, value)
+            self.backend = solvers.make(solver, profile=profile, **given)
             self.solver_name = solver
         self.profile = self.backend.profile
         self.relaxed = relaxed
-        self.backend.bind_loop(sc.dt, sc.controller.epsilon)
         self.kin = IiwaKinematics()
         self.buffer = StepProblemBuffer(sc.rows, relaxed=relaxed, rho=rho)
         self._fallback = _fallback_solver() if self.backend.is_qp_solver else None
@@ -231,7 +235,6 @@ class Simulation:
 
         theta = rb.theta0.astype(float).copy()
         omega_prev = np.zeros(n)
-        backend.set_state(omega_prev)
         kin.update(theta)
         R_d = kin.rotation().copy()
         x_d, xdot_d = np.zeros(3), np.zeros(3)

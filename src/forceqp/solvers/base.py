@@ -164,23 +164,11 @@ class Backend:
         self.user_settings = dict(settings)
         self.settings = merged
 
-    def bind_loop(self, dt: float, epsilon: float) -> None:
-        """Told once by the simulator: the control period dt (s) and the scenario's ε (s).
-
-        Only the RNN uses these; other backends ignore them.
-        """
-
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:  # pragma: no cover
         raise NotImplementedError
 
     def reset(self) -> None:
         """Forget warm-start or dynamic state (start of a new run)."""
-
-    def set_state(self, omega: np.ndarray) -> None:
-        """Told at the start of a run: the robot's initial joint velocity θ̇0.
-
-        Only backends with dynamic state (the RNN's ω) use it; others ignore it.
-        """
 
 
 def _coerce(solver: str, key: str, value: Any, default: Any) -> Any:

@@ -30,8 +30,10 @@ Backends (both ``is_qp_solver = False``; the loop applies them as they are):
   construction; clipping breaks the equality, so the status is ``optimal`` only when the
   clipped x still satisfies Ax = b to check_tol.
 
-Neither raises: bad data (non-finite entries, a non-diagonal or non-positive P, shape
-mismatch) or an SVD failure give status ``error`` with x = 0 and ``info["error"]``.
+Neither raises: a problem that breaks the step-problem contract
+(:func:`forceqp.solvers.check.check_step_problem`: types, shapes, a non-diagonal or
+non-positive P, non-finite data, NaN bounds, lb > ub) or an SVD failure gives status ``error``
+with x = 0 and ``info["error"]`` (:func:`~forceqp.solvers.check.invalid_problem`).
 """
 
 from __future__ import annotations
@@ -45,78 +47,52 @@ import qpsolvers
 from numba import njit
 
 from ..errors import SettingError
-from .base import Backend, StepSolution, Status, positive_diagonal
+from .base import Backend, StepSolution, Status
+from .check import VALUE_MESSAGES, invalid_problem, residuals, structure_defect, value_defect
 
-_OK, _BAD_DATA, _BAD_P, _BAD_BOX, _NOT_FINITE = 0, 1, 2, 3, 4
-_MESSAGES = {
-    _BAD_DATA: "non-finite entry in P, q, A or b",
-    _BAD_P: "P must be diagonal with finite positive diagonal entries",
-    _BAD_BOX: "NaN in the box bounds",
-    _NOT_FINITE: "pseudo-inverse solution is not finite",
-}
+#: Kernel outcome beyond check.value_defect's codes (1..5), and the messages of all errors.
+_NOT_FINITE = 16
+_ERRORS: dict[int, str] = {code: msg for code, msg in enumerate(VALUE_MESSAGES) if msg}
+_ERRORS[_NOT_FINITE] = "pseudo-inverse solution is not finite"
 
 
 @njit(cache=True)
 def _pjmi(P, q, A, b, lb, ub, rcond, clip, x, y, sinv, x0, rhs, out):  # pragma: no cover
-    """x = x₀ + P^{-1/2} B⁺ (b − A x₀) (clipped to [lb, ub] if ``clip``),
-    y = −U S⁻² Uᵀ (b − A x₀); out = [‖Ax − b‖∞, box violation]. Returns a code."""
-    code = _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs)
-    if code != _OK:
+    """The value check of the step problem, then x = x₀ + P^{-1/2} B⁺ (b − A x₀) (clipped to
+    [lb, ub] if ``clip``), y = −U S⁻² Uᵀ (b − A x₀); out = [‖Ax − b‖∞, box violation].
+    Returns 0, a value defect (1..5) or _NOT_FINITE."""
+    code = value_defect(P, q, A, b, lb, ub)
+    if code != 0:
         return code
+    _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs)
     n = x.shape[0]
-    m = A.shape[0]
-    box = 0.0
     for i in range(n):
         if not math.isfinite(x[i]):
             return _NOT_FINITE
-        lo = lb[i]
-        hi = ub[i]
-        if math.isnan(lo) or math.isnan(hi):
-            return _BAD_BOX
         if clip:
-            if x[i] < lo:
-                x[i] = lo
-            if x[i] > hi:
-                x[i] = hi
-        v = max(lo - x[i], x[i] - hi)
-        if v > box:
-            box = v
-    eq = 0.0
-    for k in range(m):
-        s = -b[k]
-        for i in range(n):
-            s += A[k, i] * x[i]
-        if abs(s) > eq:
-            eq = abs(s)
-    out[0] = eq
-    out[1] = box
-    return _OK
+            if x[i] < lb[i]:
+                x[i] = lb[i]
+            if x[i] > ub[i]:
+                x[i] = ub[i]
+    out[0], out[1] = residuals(A, b, lb, ub, x)
+    return 0
 
 
 @njit(cache=True)
 def _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs):  # pragma: no cover - compiled
-    """x = x₀ + P^{-1/2} B⁺ (b − A x₀), y = −U S⁻² Uᵀ (b − A x₀); returns a code."""
+    """x = x₀ + P^{-1/2} B⁺ (b − A x₀), y = −U S⁻² Uᵀ (b − A x₀) (sinv = diag(P)^{-1/2},
+    x₀ = −P⁻¹q, rhs = b − A x₀: work vectors)."""
     n = P.shape[0]
     m = A.shape[0]
-    if not positive_diagonal(P, sinv):
-        return _BAD_P
     for i in range(n):
-        if not math.isfinite(q[i]):
-            return _BAD_DATA
-        x0[i] = -q[i] / sinv[i]
-        sinv[i] = 1.0 / math.sqrt(sinv[i])
-    for k in range(m):
-        if not math.isfinite(b[k]):
-            return _BAD_DATA
-        for i in range(n):
-            if not math.isfinite(A[k, i]):
-                return _BAD_DATA
+        x0[i] = -q[i] / P[i, i]
+        sinv[i] = 1.0 / math.sqrt(P[i, i])
     for i in range(n):
         x[i] = x0[i]
     for k in range(m):
         y[k] = 0.0
     if m == 0:
-        return _OK
+        return
     B = np.empty((m, n))
     for k in range(m):
         s = b[k]
@@ -139,7 +115,6 @@ def _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs):  # pragma: no cover - c
             c /= S[j]
             for k in range(m):
                 y[k] -= U[k, j] * c
-    return _OK
 
 
 class PJMIBackend(Backend):
@@ -171,29 +146,11 @@ class PJMIBackend(Backend):
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
         """The pseudo-inverse solution (clipped for ``pjmi-clip``), with an honest status."""
         t0 = time.perf_counter_ns()
-        n = 0
-        try:
-            if getattr(problem, "G", None) is not None:
-                raise ValueError("inequality constraints G x <= h are not supported by this backend")
-            P = np.ascontiguousarray(problem.P, dtype=np.float64)
-            n = P.shape[0]
-            if P.ndim != 2 or P.shape != (n, n):
-                raise ValueError(f"P must be square, got shape {P.shape}")
-            q = np.zeros(n) if problem.q is None else np.ascontiguousarray(problem.q, dtype=np.float64).reshape(-1)
-            if problem.A is None:
-                A, b = np.zeros((0, n)), np.zeros(0)
-            else:
-                A = np.ascontiguousarray(problem.A, dtype=np.float64)
-                A = A.reshape(1, -1) if A.ndim == 1 else A
-                b = np.ascontiguousarray(problem.b, dtype=np.float64).reshape(-1)
-            m = A.shape[0]
-            lb = np.full(n, -np.inf) if problem.lb is None else np.ascontiguousarray(problem.lb, dtype=np.float64).reshape(-1)
-            ub = np.full(n, np.inf) if problem.ub is None else np.ascontiguousarray(problem.ub, dtype=np.float64).reshape(-1)
-            if q.shape != (n,) or A.shape != (m, n) or b.shape != (m,) or lb.shape != (n,) or ub.shape != (n,):
-                raise ValueError(f"inconsistent shapes: P {P.shape}, q {q.shape}, A {A.shape}, b {b.shape}, "
-                                 f"lb {lb.shape}, ub {ub.shape}")
-        except Exception as exc:  # noqa: BLE001 - bad input never crashes the loop
-            return self._error(f"bad problem data: {exc}", n)
+        defect = structure_defect(problem)
+        if defect is not None:
+            return invalid_problem(problem, defect)
+        P, q, A, b, lb, ub = problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub
+        m, n = A.shape
         setup_ns = 0
         if self._shape != (n, m):
             self._allocate(n, m)
@@ -212,9 +169,9 @@ class PJMIBackend(Backend):
                          self._rhs, out)
             solve_ns = time.perf_counter_ns() - t1
         except Exception as exc:  # noqa: BLE001 - e.g. SVD did not converge
-            return self._error(f"pjmi failed: {exc}", n)
-        if code != _OK:
-            return self._error(_MESSAGES[code], n, solve_ns)
+            return invalid_problem(problem, f"pjmi failed: {exc}")
+        if code != 0:
+            return invalid_problem(problem, _ERRORS[code])
         eq, box = float(out[0]), float(out[1])
         tol = self.check_tol
         ok = eq <= tol and box <= tol
@@ -223,10 +180,6 @@ class PJMIBackend(Backend):
             y=None if self.clip else y, solve_ns=solve_ns, setup_ns=setup_ns,
             info={"eq_residual": eq, "box_violation": box},
         )
-
-    def _error(self, message: str, n: int, solve_ns: int = 0) -> StepSolution:
-        return StepSolution(x=np.zeros(max(int(n), 0)), status=Status.ERROR, solve_ns=solve_ns,
-                            info={"error": message})
 
 
 class PJMIClipBackend(PJMIBackend):

@@ -1,0 +1,16 @@
+"""The chapter's recurrent neural network (eqs. 3.8, 3.11a,b) as per-step backends.
+
+- :mod:`.network`: the vector field (*) of (3.11a,b), its projection π(λ) = P_Ω(−D⁻¹(q/2 + Aᵀλ)),
+  the box hull and λ clamp, the outputs (residuals, duals) of a state;
+- :mod:`.integrators`: one function per time integrator of (*) over a control period
+  (exponential midpoint, exponential Euler, Euler, RK4) and the ``rnn`` kernel entry;
+- :mod:`.converged`: the network run to its fixed point in (preconditioned) pseudo-time;
+- :mod:`.workspace`: the preallocated arrays, rows named;
+- :mod:`.backend`: :class:`RNNBackend` (``rnn``) and :class:`RNNConvergedBackend`
+  (``rnn-converged``).
+"""
+
+from .backend import H_OVER_EPS, RNNBackend, RNNConvergedBackend
+from .integrators import INTEGRATORS
+
+__all__ = ["H_OVER_EPS", "INTEGRATORS", "RNNBackend", "RNNConvergedBackend"]
