@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
+import forceqp
 from forceqp import solvers
 from forceqp.errors import SettingError
 from forceqp.problem import StepProblemBuffer, step_problem
@@ -228,18 +229,28 @@ def test_integrators_agree(active_seq):
         assert np.max(np.abs(x - fine)) < tol[integ], integ
 
 
-def test_bind_loop_sets_dt_epsilon_and_substeps():
+def test_dt_and_epsilon_settings_set_substeps():
+    """h = ε/80 unless ``substeps`` is given: ⌈80·dt/ε⌉ sub-steps per period."""
     rnn = solvers.make("rnn")
     assert (rnn.dt, rnn.epsilon, rnn.substeps) == (0.001, 0.002, 40)
-    rnn.bind_loop(0.0005, 0.002)
-    assert rnn.substeps == 20 and math.isclose(rnn.h_over_eps, 1 / 80)
-    rnn.bind_loop(0.001, 0.001)
-    assert rnn.substeps == 80
-    user = solvers.make("rnn", epsilon=0.004, substeps=7)
-    user.bind_loop(0.002, 0.002)
+    half = solvers.make("rnn", dt=0.0005)
+    assert half.substeps == 20 and math.isclose(half.h_over_eps, 1 / 80)
+    assert solvers.make("rnn", epsilon=0.001).substeps == 80
+    assert solvers.make("rnn", dt=0.001, epsilon=0.003).substeps == 27  # ⌈26.67⌉
+    user = solvers.make("rnn", dt=0.002, epsilon=0.004, substeps=7)
     assert (user.dt, user.epsilon, user.substeps) == (0.002, 0.004, 7)
+    assert math.isclose(user.h_over_eps, 0.002 / (7 * 0.004))
     sol = user.solve(random_feasible_problem(np.random.default_rng(0)))
     assert sol.iterations == 7
+
+
+def test_loop_passes_its_dt_and_epsilon_unless_given():
+    """The simulator builds the RNN with the run's dt and the scenario's ε; a user setting wins."""
+    sim = forceqp.Simulation("circle", "rnn", dt=0.0005, duration=0.06)
+    assert (sim.backend.dt, sim.backend.epsilon, sim.backend.substeps) == (0.0005, 0.002, 20)
+    sim = forceqp.Simulation("circle", "rnn", settings={"epsilon": 0.004}, duration=0.06)
+    assert (sim.backend.dt, sim.backend.epsilon, sim.backend.substeps) == (0.001, 0.004, 20)
+    assert not hasattr(sim.backend, "bind_loop") and not hasattr(sim.backend, "set_state")
 
 
 # ---------------------------------------------------------------------------------------
@@ -373,11 +384,22 @@ def test_bad_input_gives_error_status_not_exception(name):
     full_p = step_problem(good.A, good.b, good.lb, good.ub)
     full_p.P[0, 1] = full_p.P[1, 0] = 0.1
     wrong_shape = qpsolvers.Problem(good.P, good.q, None, None, good.A[:, :5], good.b, good.lb, good.ub)
-    for pr in (nan_b, full_p, wrong_shape):
+    no_a = qpsolvers.Problem(good.P, good.q, None, None, None, good.b, good.lb, good.ub)
+    # qpsolvers.Problem reshapes a 1-D A and a column b itself: set them after construction
+    flat_a = step_problem(good.A[:1], good.b[:1], good.lb, good.ub)
+    flat_a.A = good.A[0].copy()
+    column_b = step_problem(good.A, good.b, good.lb, good.ub)
+    column_b.b = good.b[:, None].copy()
+    gap = step_problem(good.A, good.b, good.lb, good.ub)
+    gap.lb[3] = gap.ub[3] + 1e-12  # lb > ub by a tiny gap: an empty box
+    int_p = qpsolvers.Problem(np.eye(7, dtype=int) * 2, good.q, None, None, good.A, good.b, good.lb, good.ub)
+    for pr in (nan_b, full_p, wrong_shape, no_a, flat_a, column_b, gap, int_p):
         sol = backend.solve(pr)
-        assert sol.status is Status.ERROR and "error" in sol.info
+        assert sol.status is Status.ERROR and sol.info["error"], pr
         assert np.all(sol.x == 0.0)
-    if before is not None and name == "rnn":
+    assert "lb > ub" in backend.solve(gap).info["error"]
+    assert "A" in backend.solve(no_a).info["error"] and "b" in backend.solve(column_b).info["error"]
+    if before is not None:  # a rejected problem leaves the network's state untouched
         after = backend.state()
         assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
 
@@ -390,7 +412,7 @@ def test_unknown_setting_raises(name):
 
 def test_bad_setting_values_raise():
     for kwargs in ({"integrator": "leapfrog"}, {"lambda_leak": -1.0}, {"substeps": 0},
-                   {"epsilon": 0.0}, {"lambda_clamp": "nan"}):
+                   {"epsilon": 0.0}, {"dt": -0.001}, {"dt": "inf"}, {"lambda_clamp": "nan"}):
         with pytest.raises(SettingError):
             solvers.make("rnn", **kwargs)
     with pytest.raises(SettingError):
@@ -415,25 +437,33 @@ def test_reset_restores_initial_state(smooth_seq, name):
     assert np.array_equal(first, second)
 
 
-def test_set_state_is_initial_omega_and_survives_reset():
+def test_reset_with_omega0_starts_from_it():
     pr = random_feasible_problem(np.random.default_rng(14), rows=3)
     w0 = np.clip(np.full(7, 0.1), pr.lb, pr.ub)
     rnn = solvers.make("rnn")
-    rnn.set_state(w0)
+    rnn.reset(w0)  # before the first solve: loaded when the first problem arrives
     a = rnn.solve(pr).x
-    # one period from ω0 with λ = 0 differs from one from 0, and reset returns to ω0
+    # one period from ω0 with λ = 0 differs from one from 0...
     assert not np.allclose(a, solvers.make("rnn").solve(pr).x)
-    rnn.reset()
-    assert np.array_equal(rnn.state()[0], w0)
+    rnn.solve(pr)
+    rnn.reset(w0)  # ...and reset(ω0) returns to it, λ = 0
+    x, lam = rnn.state()
+    assert np.array_equal(x, w0) and np.all(lam == 0.0)
     assert np.array_equal(rnn.solve(pr).x, a)
+    rnn.reset()  # plain reset: back to 0
+    x, lam = rnn.state()
+    assert np.all(x == 0.0) and np.all(lam == 0.0)
+    assert np.array_equal(rnn.solve(pr).x, solvers.make("rnn").solve(pr).x)
     # relaxed variant: the slack entries start at 0
     relaxed = step_problem(pr.A, pr.b, pr.lb, pr.ub, relaxed=True)
     rr = solvers.make("rnn")
-    rr.set_state(w0)
+    rr.reset(w0)
     rr.solve(relaxed)
-    rr.reset()
+    rr.reset(w0)
     x, lam = rr.state()
     assert x.shape == (10,) and np.array_equal(x[:7], w0) and np.all(x[7:] == 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        rr.reset(np.full(7, np.nan))
 
 
 def test_in_place_rewrites_are_seen(smooth_seq):
