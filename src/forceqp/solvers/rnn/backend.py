@@ -39,8 +39,9 @@ from .network import (
 )
 from .workspace import Workspace
 
-#: Default sub-step as a fraction of ε: h = ε/80, i.e. ⌈80·dt/ε⌉ sub-steps per period
-#: (how the closed loop converges in h: README, "The RNN's integration").
+#: Default sub-step as a fraction of ε: h = ε/80, i.e. ⌈80·dt/ε⌉ sub-steps per period (why:
+#: README, "Decisions", RNN; tests/test_closed_loop_backends.py checks the closed loop's
+#: convergence in h).
 H_OVER_EPS = 1.0 / 80.0
 
 #: Messages of the kernel outcomes that are errors (the problem's value defects first).
