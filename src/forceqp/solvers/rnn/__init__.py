@@ -8,6 +8,10 @@
 - :mod:`.workspace`: the preallocated arrays, rows named;
 - :mod:`.backend`: :class:`RNNBackend` (``rnn``) and :class:`RNNConvergedBackend`
   (``rnn-converged``).
+
+The kernels are compiled with ``cache=True``; numba keys a cached kernel on its own source
+file only, so after editing one module here (or :mod:`forceqp.solvers.check`) delete this
+package's ``__pycache__`` before trusting a run: the callers in other files are not recompiled.
 """
 
 from .backend import H_OVER_EPS, RNNBackend, RNNConvergedBackend
