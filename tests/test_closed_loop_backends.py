@@ -30,7 +30,6 @@ def test_circle_runs_to_the_end(name):
 def test_rnn_default_substep_is_converged_in_closed_loop():
     """Halving the RNN's sub-step changes a 10 s circle trace by < 1e-6 rad."""
     default = solvers.make("rnn")
-    default.bind_loop(0.001, 0.002)
     a = forceqp.simulate("circle", solver="rnn", duration=10.0)
     b = forceqp.simulate("circle", solver="rnn", duration=10.0,
                          settings={"substeps": 2 * default.substeps})
