@@ -40,7 +40,6 @@ import json
 import math
 import shlex
 import sys
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -292,11 +291,20 @@ def scene_data(trace: Any, scenario: Any, fps: float = DEFAULT_FPS, solver: str 
 
 
 def _viewer_bundle() -> str:
-    """MeshCat's viewer bundle (three.js inside) as text; a clear error without meshcat."""
+    """MeshCat's viewer bundle (three.js inside) as text; a clear error without meshcat.
+
+    The file is located without importing ``meshcat`` (whose import starts ZeroMQ machinery).
+    """
+    import importlib.util
+
+    spec = importlib.util.find_spec("meshcat")
+    if spec is None or not spec.submodule_search_locations:
+        raise ReplayError("the replay page needs the meshcat package (pip install meshcat)")
+    bundle = Path(list(spec.submodule_search_locations)[0]) / "viewer" / "dist" / "main.min.js"
     try:
-        text = resources.files("meshcat").joinpath("viewer/dist/main.min.js").read_text(encoding="utf-8")
-    except (ModuleNotFoundError, FileNotFoundError, OSError) as exc:
-        raise ReplayError(f"the replay page needs the meshcat package (pip install meshcat): {exc}") from None
+        text = bundle.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ReplayError(f"cannot read meshcat's viewer bundle {bundle}: {exc}") from None
     if "</script" in text:
         raise ReplayError("meshcat's viewer bundle contains '</script' and cannot be inlined")
     return text

@@ -1,0 +1,184 @@
+"""The 3-D replay page (forceqp.replay): the arm's geometry, the page's content, and the page
+in a real browser (headless Chromium, the Debian package ``chromium``; .ci/run installs it).
+
+The browser test keeps its screenshot under the test's tmp dir (``replay.png``) and copies it
+to ``$FORCEQP_REPLAY_SHOT`` when that variable names a file.
+"""
+
+from __future__ import annotations
+
+import html.parser
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import forceqp
+from forceqp import cli
+from forceqp.loop.assemble import robot_model, true_params
+from forceqp.replay import ReplayError, arm_points, main, scene_data, write_replay
+from forceqp.robots.iiwa_dh import build_model
+from forceqp.scenario import load_scenario
+
+CHROMIUM = "/usr/bin/chromium"
+#: The true D1, D3, D5, D7 of the shipped scenarios' arm (circle.toml, NOTES.md).
+TRUE_LENGTHS = [0.36, 0.42, 0.40, 0.26]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    """A 1.2 s `forceqp run circle` folder (trace.csv, summary.csv, meta.json, cell.json)."""
+    out = tmp_path_factory.mktemp("run") / "circle-reference"
+    assert cli.main(["run", "circle", "--solver", "reference", "--duration", "1.2", "--no-figures",
+                     "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def page(run_dir, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("page") / "replay.html"
+    assert main([str(run_dir), "--out", str(out)]) == 0
+    return out
+
+
+def test_arm_points_follow_the_traced_tool_and_the_true_link_lengths(run_dir):
+    import pandas as pd
+
+    trace = pd.read_csv(run_dir / "trace.csv")
+    sc = load_scenario("circle")
+    robot = robot_model(sc)
+    rows = np.arange(0, len(trace), 37)
+    thetas = trace[[f"theta_{i}" for i in range(1, 8)]].to_numpy()[rows]
+    pts, links = arm_points(robot, true_params(sc), thetas)
+    # the last point is the tool: the plant recorded its position in the trace
+    np.testing.assert_allclose(pts[:, -1], trace[["x", "y", "z"]].to_numpy()[rows], atol=1e-9)
+    # the non-zero segments along the chain are the true D-H offsets, in order
+    for k in range(len(rows)):
+        lengths = [np.linalg.norm(pts[k, j] - pts[k, i]) for i, j in links]
+        np.testing.assert_allclose([v for v in lengths if v > 1e-9], TRUE_LENGTHS, atol=1e-12)
+    # every link hangs from an earlier point (a tree drawn from the base)
+    assert all(0 <= i < j for i, j in links) and links[-1][1] == pts.shape[1] - 1
+
+
+class _UnitLengthIiwa:
+    """A robot model whose Pinocchio `model` disagrees with its own tool position."""
+
+    def __init__(self, robot):
+        self._robot = robot
+        self.model = build_model(np.ones(4))
+        self.name, self.n = robot.name, robot.n
+
+    def update(self, theta):
+        self._robot.update(theta)
+
+    def position_at(self, params, out=None):
+        return self._robot.position_at(params, out)
+
+
+def test_a_model_that_misses_the_tool_is_refused():
+    sc = load_scenario("circle")
+    fake = _UnitLengthIiwa(robot_model(sc))
+    assert isinstance(fake.model, pin.Model)
+    with pytest.raises(ReplayError, match="tool position"):
+        arm_points(fake, true_params(sc), np.array([sc.robot.theta0]))
+
+
+def test_scene_is_decimated_to_the_replay_rate():
+    trace = forceqp.simulate("fixed-point-pjmi-neg", solver="reference", duration=1.0)
+    data = scene_data(trace, load_scenario("fixed-point-pjmi-neg"), fps=50)
+    assert data["frames"] == 51  # rows 0, 20, ..., 980 and the last row 999
+    assert data["duration"] == pytest.approx(0.999)
+    assert data["points"] == 9  # base, 7 joints, tool
+
+
+class _Tags(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def test_page_is_self_contained(page):
+    text = page.read_text(encoding="utf-8")
+    parser = _Tags()
+    parser.feed(text)
+    scripts = [a for t, a in parser.tags if t == "script"]
+    assert len(scripts) >= 3 and all("src" not in a for a in scripts)
+    assert not [t for t, a in parser.tags if t in ("link", "img", "iframe", "object", "embed")]
+    assert "MeshCat" in text and "replay-data" in text
+    assert page.stat().st_size < 2_000_000
+
+
+def test_unknown_run_dir_is_a_clear_error(tmp_path, capsys):
+    assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "x.html")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("forceqp replay: error:") and "no such run folder" in err
+    (tmp_path / "empty").mkdir()
+    assert main([str(tmp_path / "empty")]) == 2
+    assert "no trace.csv" in capsys.readouterr().err
+
+
+def test_write_replay_from_a_simulate_trace(tmp_path):
+    trace = forceqp.simulate("fixed-point-pjmi-neg", solver="reference", duration=0.3)
+    out = write_replay(trace, tmp_path / "sub" / "p.html")
+    assert out.is_file() and '"scenario":"fixed-point-pjmi-neg"' in out.read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------------------
+# in a real browser
+
+#: Software WebGL (no GPU on CI machines), no network (every host name fails to resolve).
+BROWSER_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--host-resolver-rules=MAP * ~NOTFOUND", "--disable-background-networking",
+                 "--no-first-run", "--disable-extensions", "--enable-logging=stderr", "--v=0",
+                 "--window-size=1000,700", "--virtual-time-budget=4000"]
+
+
+def _chromium(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    assert Path(CHROMIUM).is_file(), "headless Chromium is missing: apt-get install -y chromium"
+    profile = tmp_path / "profile"
+    return subprocess.run([CHROMIUM, *BROWSER_FLAGS, f"--user-data-dir={profile}", *args],
+                          capture_output=True, text=True, timeout=180, stdin=subprocess.DEVNULL)
+
+
+def _console_errors(stderr: str) -> list[str]:
+    """The page's console messages in Chromium's log, minus the GPU driver's own notices."""
+    return [line for line in stderr.splitlines()
+            if ":CONSOLE" in line and "GL Driver Message" not in line]
+
+
+def test_page_loads_without_errors_and_shows_the_arm(page, tmp_path):
+    url = page.resolve().as_uri() + "#t=0.9&paused"
+    dom = _chromium(tmp_path, "--dump-dom", url)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    assert 'id="status" data-ready="1"' in dom.stdout, "the replay script did not finish"
+    assert 'data-frames="61"' in dom.stdout
+    assert '<pre id="errors"></pre>' in dom.stdout, "the page recorded errors"
+    assert _console_errors(dom.stderr) == []
+
+    shot = tmp_path / "replay.png"
+    res = _chromium(tmp_path, f"--screenshot={shot}", url)
+    assert res.returncode == 0 and shot.is_file(), res.stderr[-2000:]
+    assert _console_errors(res.stderr) == []
+    keep = os.environ.get("FORCEQP_REPLAY_SHOT")
+    if keep:
+        shutil.copyfile(shot, keep)
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    assert img.shape[:2] == (700, 1000)
+    assert img.std() > 20 and len(np.unique(img.reshape(-1, 3), axis=0)) > 500
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    # the arm's links (orange 0xf08a24 under the lights) and the force arrow (cyan 0x4ad7ff)
+    orange = (r > 150) & (g > 60) & (g < 170) & (b < 90) & (r - b > 110)
+    # (the sky gradient has b - g >= 44, the grey plane g - r ~ 20, the green axis b < 100)
+    cyan = (g - r > 60) & (b - g < 35) & (b > 150) & (g > 150)
+    assert orange.sum() > 2000, f"{orange.sum()} orange pixels: no arm in the 3-D view"
+    assert cyan.sum() > 30, f"{cyan.sum()} cyan pixels: no force arrow"
