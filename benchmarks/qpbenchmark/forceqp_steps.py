@@ -80,7 +80,8 @@ def _env_number(name: str, default: float, kind: type) -> float:
     try:
         value = kind(raw)
     except ValueError:
-        raise SystemExit(f"forceqp_steps: {name}={raw!r} is not a {kind.__name__}") from None
+        what = "an integer" if kind is int else "a number"
+        raise SystemExit(f"forceqp_steps: {name}={raw!r} is not {what}") from None
     if not value > 0:
         raise SystemExit(f"forceqp_steps: {name} must be > 0, got {raw!r}")
     return value

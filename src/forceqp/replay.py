@@ -7,8 +7,8 @@ The page animates, from a trace (one row per control step, :mod:`forceqp.trace`)
   spheres at the joints and cylinders from each joint to its parent (any serial or branched
   model: the links follow ``model.parents``);
 - the contact surface: a square patch of the scenario's plane (point, normal) around the path;
-- the desired tool path (x_d, y_d, z_d) and the actual one (x, y, z; drawn up to the current
-  time);
+- the desired tool path (x_d, y_d, z_d; a small sphere marks the current desired point) and
+  the actual one (x, y, z; drawn up to the current time);
 - the contact force ``force_true_n`` as the arrow of the force the tool applies to the
   surface: from the tool point into the surface (−normal, seen through the half-transparent
   patch), its length proportional to the force (``ARROW_M_PER_N`` times the largest desired force maps to
@@ -408,9 +408,12 @@ _PAGE = """<!DOCTYPE html>
   }
   line(XD, 0xffd24a, 2);
   var actual = line(X, 0xff5a36, 2);
+  var target = new THREE.Mesh(new THREE.SphereGeometry(1, 16, 10), new THREE.MeshBasicMaterial({color: 0xffd24a}));
+  root.add(target);
 
   // arm
   var r = Math.min(0.05, Math.max(0.01, 0.03 * s / 1.2));
+  target.scale.set(0.4 * r, 0.4 * r, 0.4 * r);
   var linkMat = new THREE.MeshPhongMaterial({color: 0xf08a24, shininess: 40});
   var toolMat = new THREE.MeshPhongMaterial({color: 0x444444});
   var jointMat = new THREE.MeshPhongMaterial({color: 0xdddddd});
@@ -462,6 +465,7 @@ _PAGE = """<!DOCTYPE html>
       }
     });
     for (var j = 1; j < NP; j++) pointAt(k, j, joints[j - 1].position);
+    target.position.set(XD[3 * k], XD[3 * k + 1], XD[3 * k + 2]);
     var f = F[k], len = Math.abs(f) * D.arrow_m_per_n;
     arrow.visible = len > 1e-4;
     if (arrow.visible) {
