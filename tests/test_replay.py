@@ -93,6 +93,13 @@ def test_scene_is_decimated_to_the_replay_rate():
     assert data["frames"] == 51  # rows 0, 20, ..., 980 and the last row 999
     assert data["duration"] == pytest.approx(0.999)
     assert data["points"] == 9  # base, 7 joints, tool
+    # a run that diverged after row 500: the replay stops at the last finite row
+    broken = trace.copy()
+    broken.loc[501:, ["theta_3", "x"]] = np.nan
+    data = scene_data(broken, load_scenario("fixed-point-pjmi-neg"), fps=50)
+    assert data["frames"] == 26 and data["duration"] == pytest.approx(0.5)  # rows 0, 20, ..., 500
+    with pytest.raises(ReplayError, match="no trace row"):
+        scene_data(broken.iloc[501:], load_scenario("fixed-point-pjmi-neg"))
 
 
 class _Tags(html.parser.HTMLParser):

@@ -256,15 +256,14 @@ def scene_data(trace: Any, scenario: Any, fps: float = DEFAULT_FPS, solver: str 
                           f"{n} joints?)")
     t = trace["t"].to_numpy(float)
     rows = frame_rows(t, fps)
-    thetas = trace[cols].to_numpy(float)[rows]
-    if not np.isfinite(thetas).all():
-        keep = np.isfinite(thetas).all(axis=1)
-        rows, thetas = rows[keep], thetas[keep]
-        if len(rows) == 0:
-            raise ReplayError("no trace row has finite joint angles")
+    # a diverged run ends in non-finite rows: the replay stops at the last finite one
+    state = trace[[*cols, "x", "y", "z", "x_d", "y_d", "z_d"]].to_numpy(float)[rows]
+    keep = np.isfinite(state).all(axis=1)
+    rows, state = rows[keep], state[keep]
+    if len(rows) == 0:
+        raise ReplayError("no trace row has finite joint angles and positions")
+    thetas, x, xd = state[:, :n], state[:, n:n + 3], state[:, n + 3:]
     pts, links = arm_points(robot, true_params(scenario), thetas)
-    x = trace[["x", "y", "z"]].to_numpy(float)[rows]
-    xd = trace[["x_d", "y_d", "z_d"]].to_numpy(float)[rows]
     force = trace["force_true_n"].to_numpy(float)[rows]
     force_d = trace["force_d_n"].to_numpy(float)[rows]
     normal = np.asarray(scenario.surface.normal, float)
