@@ -20,11 +20,12 @@ import pytest
 import forceqp
 from forceqp import cli
 from forceqp.loop.assemble import robot_model, true_params
-from forceqp.replay import ReplayError, arm_points, main, scene_data, write_replay
+from forceqp.replay import ReplayError, arm_points, main, scenario_of_run, scene_data, write_replay
 from forceqp.robots.iiwa_dh import build_model
 from forceqp.scenario import load_scenario
 
-CHROMIUM = "/usr/bin/chromium"
+#: the browser: $FORCEQP_CHROMIUM, else `chromium` on PATH (Debian's /usr/bin/chromium)
+CHROMIUM = os.environ.get("FORCEQP_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 #: The true D1, D3, D5, D7 of the shipped scenarios' arm (circle.toml, NOTES.md).
 TRUE_LENGTHS = [0.36, 0.42, 0.40, 0.26]
 
@@ -129,6 +130,15 @@ def test_unknown_run_dir_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main([str(tmp_path / "empty")]) == 2
     assert "no trace.csv" in capsys.readouterr().err
+
+
+def test_the_scenario_of_a_run_folder(run_dir, tmp_path):
+    assert scenario_of_run(run_dir) == "circle"  # cell.json's key
+    (tmp_path / "meta.json").write_text('{"command": "forceqp run \'my file.toml\' --solver osqp --out d"}')
+    assert scenario_of_run(tmp_path) == "my file.toml"
+    (tmp_path / "meta.json").write_text('{"command": "forceqp bench --out d"}')
+    with pytest.raises(ReplayError, match="pass --scenario"):
+        scenario_of_run(tmp_path)
 
 
 def test_write_replay_from_a_simulate_trace(tmp_path):
