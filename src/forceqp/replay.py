@@ -11,18 +11,22 @@ The page animates, from a trace (one row per control step, :mod:`forceqp.trace`)
   the actual one (x, y, z; drawn up to the current time);
 - the contact force ``force_true_n`` as the arrow of the force the tool applies to the
   surface: from the tool point into the surface (−normal, seen through the half-transparent
-  patch), its length proportional to the force (``ARROW_M_PER_N`` times the largest desired force maps to
-  ``ARROW_LENGTH_M``);
+  patch), its length proportional to the force (the run's largest desired force ↦
+  :data:`ARROW_LENGTH_M`);
 
 with play/pause, a time slider and a speed choice (``page.html#t=2.5&paused`` opens the page
-paused at t = 2.5 s). Rows are decimated to ``fps`` frames per
-second of simulated time (50 by default; replay speed 1 = real time).
+paused at t = 2.5 s). Rows are decimated to ``fps`` frames per second of simulated time (50 by
+default; replay speed 1 = real time); a diverged run replays up to its last finite row.
 
 Rendering: the page inlines MeshCat's viewer bundle (``meshcat`` on PyPI,
 ``meshcat/viewer/dist/main.min.js``: three.js, orbit controls, lights, grid — the viewer that
 Pinocchio's ``MeshcatVisualizer`` drives) and builds the scene with the bundle's three.js
 (``MeshCat.THREE``) from data embedded in the page (little-endian float32, base64). No
-MeshCat server is started and nothing is fetched when the page is viewed.
+MeshCat server is started and nothing is fetched when the page is viewed. Why this bundle
+rather than a separately inlined three.js: it comes from PyPI with three.js, orbit controls,
+lights and grid already put together (no npm, no vendored copy in this repository), it is the
+viewer Pinocchio users know, and building the scene in the page avoids meshcat's own route to
+a static page (``Visualizer.static_html()``), which needs a running ZeroMQ/web server.
 
 Which Pinocchio model draws the arm (:func:`kinematic_model`): the RobotModel's
 ``pinocchio_model(params)`` if it has one; for the D-H iiwa (whose ``model`` is built with unit
