@@ -161,6 +161,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from . import plots
 
         plots.plot_dir(out)
+    if args.replay:
+        from . import replay
+
+        print(f"replay page: {replay.write_replay(out, out / 'replay.html')}")
     print(f"{row['scenario']} / {row['solver']} ({row['profile']}): {row['steps']} steps, "
           f"pos RMSE {row['pos_rmse_m']:.3g} m, force RMSE {row['force_rmse_n']:.3g} N, "
           f"settle {row['settle_time_s']:.3g} s, violations {row['violation_steps']}, "
@@ -257,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="backend setting (repeatable), e.g. --set max_iter=4000")
     p.add_argument("--relaxed", action="store_true", help="solve the relaxed (slack) variant of (3.10)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--replay", action="store_true", help="also write DIR/replay.html, a 3-D replay page")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=cmd_run)
 
@@ -317,6 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", default="default", metavar="P", help="settings profile of that backend")
     p.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
     p.set_defaults(func=cmd_export)
+
+    from . import replay
+
+    replay.add_parser(sub)
     return parser
 
 

@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ForceQPError
+from .scenario import shipped_scenarios
 
 #: Replay frames per simulated second.
 DEFAULT_FPS = 50.0
@@ -70,15 +71,19 @@ class ReplayError(ForceQPError, ValueError):
 def scenario_of_run(run_dir: str | Path) -> str:
     """The scenario a ``forceqp run`` folder was run on.
 
-    Read from ``cell.json`` (``key.scenario``), else from the command recorded in
+    Read from ``cell.json`` (``scenario_info``: the scenario file when it exists, else the
+    shipped scenario of that name), else from the command recorded in
     ``meta.json`` (``forceqp run SCENARIO ...``). Raises :class:`ReplayError`.
     """
     run = Path(run_dir)
     cell, meta = run / "cell.json", run / "meta.json"
     try:
         if cell.is_file():
-            name = json.loads(cell.read_text(encoding="utf-8")).get("key", {}).get("scenario")
-            if name:
+            info = json.loads(cell.read_text(encoding="utf-8")).get("scenario_info", {})
+            source, name = info.get("source"), info.get("name")
+            if source and Path(source).is_file():
+                return str(source)
+            if name and name in shipped_scenarios():
                 return str(name)
         if meta.is_file():
             words = shlex.split(str(json.loads(meta.read_text(encoding="utf-8")).get("command", "")))
