@@ -180,9 +180,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
                           duration=args.duration, out=args.out, jobs=args.jobs, rerun=args.rerun,
                           quiet=args.quiet, figures=not args.no_figures, command=args.command_line,
                           scheduler=args.scheduler)
+    from pathlib import Path
+
+    report = Path(res.out) / "README.md"
     if not args.quiet:
+        from .terminal import result_table
+
+        print(result_table(res.rows))
         print(f"{len(res.rows)} cells in {res.out}/summary.csv ({res.ran} run, {res.skipped} reused) "
               f"in {res.wall_s:.1f} s")
+    print(report)
     for label, msg in res.failed:
         print(f"{PROG}: cell {label} failed: {_one_line(msg)}", file=sys.stderr)
     return 1 if res.failed else 0
