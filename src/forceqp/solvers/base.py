@@ -87,28 +87,6 @@ def positive_diagonal(P: np.ndarray, d: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
-def data_defect(P: np.ndarray, q: np.ndarray, A: np.ndarray, b: np.ndarray, lb: np.ndarray,
-                ub: np.ndarray) -> int:
-    """0 if P, q, A, b are finite and lb, ub have no NaN; else 1 (P/q), 2 (A/b), 3 (bounds)."""
-    for v in P.ravel():
-        if not np.isfinite(v):
-            return 1
-    for v in q:
-        if not np.isfinite(v):
-            return 1
-    for v in A.ravel():
-        if not np.isfinite(v):
-            return 2
-    for v in b:
-        if not np.isfinite(v):
-            return 2
-    for i in range(lb.shape[0]):
-        if np.isnan(lb[i]) or np.isnan(ub[i]):
-            return 3
-    return 0
-
-
 def eq_residual(problem: qpsolvers.Problem, x: np.ndarray) -> float:
     """‖A x − b‖∞ (0 when the problem has no equality rows)."""
     if problem.A is None:

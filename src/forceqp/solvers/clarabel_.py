@@ -28,9 +28,14 @@ z_box = z_U − z_L scattered to the variables (z_U, z_L ≥ 0): positive at an 
 bound, negative at a lower one — forceqp's convention.
 
 Status: Solved → optimal; AlmostSolved → inaccurate; (Almost)PrimalInfeasible,
-(Almost)DualInfeasible → infeasible; MaxIterations, MaxTime → iteration_limit; NumericalError,
+(Almost)DualInfeasible → infeasible, reported only when the reference's least-squares stage
+confirms it (:func:`.output.confirm_infeasible`; else ``inaccurate`` with
+``info["unconfirmed_infeasible"]``); MaxIterations, MaxTime → iteration_limit; NumericalError,
 InsufficientProgress and the rest → error; then the loop's own residual check
-(:func:`.qpsolvers_.judge`) can downgrade ``optimal`` to ``inaccurate``.
+(:func:`.output.judge`) can downgrade ``optimal`` to ``inaccurate``.
+Input: :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
+which an interior-point method may "solve" to within its tolerance) gets
+:func:`.check.invalid_problem` (status ``error``), never a solver call.
 
 Profiles (``default`` = Clarabel's own defaults; ``high`` as qpbenchmark's high accuracy;
 Clarabel has no polishing):
@@ -57,7 +62,8 @@ import qpsolvers
 import scipy.sparse as sp
 
 from .base import Backend, StepSolution, Status
-from .qpsolvers_ import error_solution, finite_or_none, judge, validate_problem
+from .check import check_step_problem, invalid_problem
+from .output import finite_or_none, infeasible_or_inaccurate, judge
 
 
 class ClarabelBackend(Backend):
@@ -128,8 +134,7 @@ class ClarabelBackend(Backend):
 
     def _setup(self, problem: qpsolvers.Problem, n: int, m: int, key: tuple) -> None:
         self._key, self._m = key, m
-        lb = problem.lb if problem.lb is not None else np.full(n, -np.inf)
-        ub = problem.ub if problem.ub is not None else np.full(n, np.inf)
+        lb, ub = problem.lb, problem.ub
         hasU, hasL = np.isfinite(ub), np.isfinite(lb)
         self._U, self._L = np.flatnonzero(hasU), np.flatnonzero(hasL)
         kU, kL = self._U.size, self._L.size
@@ -174,17 +179,15 @@ class ClarabelBackend(Backend):
         self._solver = solver
 
     def _structure_key(self, problem: qpsolvers.Problem, n: int, m: int) -> tuple:
-        lb = problem.lb if problem.lb is not None else np.full(n, -np.inf)
-        ub = problem.ub if problem.ub is not None else np.full(n, np.inf)
-        return (n, m, np.isfinite(lb).tobytes(), np.isfinite(ub).tobytes())
+        return (n, m, np.isfinite(problem.lb).tobytes(), np.isfinite(problem.ub).tobytes())
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
         """One Clarabel solve of the step problem on the persistent solver."""
-        bad = validate_problem(problem)
+        bad = check_step_problem(problem)
         if bad is not None:
-            return error_solution(problem, bad)
+            return invalid_problem(problem, bad)
         n = int(problem.q.shape[0])
-        m = 0 if problem.A is None else int(problem.A.shape[0])
+        m = int(problem.A.shape[0])
         info: dict[str, Any] = {}
         setup_ns = 0
         try:
@@ -218,13 +221,15 @@ class ClarabelBackend(Backend):
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise
             self._solver = None
-            return error_solution(problem, f"{type(exc).__name__}: {exc}")
+            return invalid_problem(problem, f"{type(exc).__name__}: {exc}")
 
         info["native_status"] = native
         status = self._statuses.get(native, Status.ERROR)
+        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
         if status is Status.ERROR:
             info["error"] = f"Clarabel status {native}"
-        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
+        elif status is Status.INFEASIBLE:  # no x either way; confirmed or inaccurate
+            status = infeasible_or_inaccurate(problem, info, self.name)
         x, status = judge(problem, np.asarray(x_raw) if usable else None, status, self.check_tol, info)
         y = z_box = None
         if status in (Status.OPTIMAL, Status.INACCURATE):

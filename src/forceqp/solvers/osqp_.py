@@ -24,9 +24,15 @@ upper bound, which is forceqp's convention; so ``y = y_osqp[:m]`` and
 
 Status: SOLVED → optimal; SOLVED_INACCURATE → inaccurate; PRIMAL/DUAL_INFEASIBLE (and their
 _INACCURATE forms) → infeasible; MAX_ITER_REACHED / TIME_LIMIT_REACHED → iteration_limit;
-anything else → error. Then the loop's own check (:func:`.qpsolvers_.judge`) downgrades an
-``optimal`` whose ‖A x − b‖∞ or box violation exceeds ``check_tol`` to ``inaccurate``
-(``info["native_status"]`` keeps OSQP's word).
+anything else → error. An ``infeasible`` is reported only when the reference's
+least-squares stage confirms it (:func:`.output.confirm_infeasible`), else ``inaccurate``
+with ``info["unconfirmed_infeasible"]`` (recorded: at eps 1e-9 OSQP has called a feasible
+problem deep inside its box infeasible). Then the loop's own check (:func:`.output.judge`)
+downgrades an ``optimal`` whose ‖A x − b‖∞ or box violation exceeds ``check_tol`` to
+``inaccurate`` (``info["native_status"]`` keeps OSQP's word).
+
+Input: :func:`.check.check_step_problem` first; a rejected problem gets
+:func:`.check.invalid_problem` (status ``error``), never a solver call.
 
 Profiles (``default`` = OSQP 1.x's own defaults; ``high`` as qpbenchmark's high accuracy):
 
@@ -61,7 +67,8 @@ import qpsolvers
 import scipy.sparse as sp
 
 from .base import Backend, StepSolution, Status
-from .qpsolvers_ import error_solution, finite_or_none, judge, validate_problem
+from .check import check_step_problem, invalid_problem
+from .output import finite_or_none, infeasible_or_inaccurate, judge
 
 _INF = 1e30
 
@@ -141,10 +148,8 @@ class OSQPBackend(Backend):
             self._Cx[:, :m] = problem.A.T
             self._l[:m] = problem.b
             self._u[:m] = problem.b
-        if problem.lb is not None:
-            np.clip(problem.lb, -_INF, _INF, out=self._l[m:])
-        if problem.ub is not None:
-            np.clip(problem.ub, -_INF, _INF, out=self._u[m:])
+        np.clip(problem.lb, -_INF, _INF, out=self._l[m:])
+        np.clip(problem.ub, -_INF, _INF, out=self._u[m:])
         np.copyto(self._q, problem.q)
 
     def _setup(self, problem: qpsolvers.Problem, n: int, m: int) -> None:
@@ -185,11 +190,11 @@ class OSQPBackend(Backend):
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
         """One OSQP solve of the step problem, updating the persistent object in place."""
-        bad = validate_problem(problem)
+        bad = check_step_problem(problem)
         if bad is not None:
-            return error_solution(problem, bad)
+            return invalid_problem(problem, bad)
         n = int(problem.q.shape[0])
-        m = 0 if problem.A is None else int(problem.A.shape[0])
+        m = int(problem.A.shape[0])
         info: dict[str, Any] = {}
         setup_ns = 0
         try:
@@ -224,16 +229,18 @@ class OSQPBackend(Backend):
         except Exception as exc:  # never let a native failure escape into the loop
             self._solver = None
             self.reset()
-            return error_solution(problem, f"{type(exc).__name__}: {exc}")
+            return invalid_problem(problem, f"{type(exc).__name__}: {exc}")
 
         code = int(res.info.status_val)
         info["native_status"] = str(res.info.status)
         info["status_polish"] = int(getattr(res.info, "status_polish", 0))
         info["rho_estimate"] = float(getattr(res.info, "rho_estimate", np.nan))
         status = self._statuses.get(code, Status.ERROR)
+        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
         if status is Status.ERROR:
             info["error"] = f"OSQP status {res.info.status}"
-        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
+        elif status is Status.INFEASIBLE:  # no x either way; confirmed or inaccurate
+            status = infeasible_or_inaccurate(problem, info, self.name)
         x, status = judge(problem, res.x if usable else None, status, self.check_tol, info)
         y_all = finite_or_none(res.y, n + m) if usable else None
         y = z = None

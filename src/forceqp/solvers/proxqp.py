@@ -33,9 +33,13 @@ Duals: proxsuite's convention is ``H x + g + Aᵀ y + Cᵀ z_in + z_box = 0`` wi
 active upper bound — forceqp's convention; the box part is ``results.z[n_in:]``.
 
 Status: PROXQP_SOLVED → optimal; MAX_ITER_REACHED → iteration_limit; PRIMAL/DUAL_INFEASIBLE
-→ infeasible; SOLVED_CLOSEST_PRIMAL_FEASIBLE → inaccurate; NOT_RUN/other → error; then the
-loop's own residual check (:func:`.qpsolvers_.judge`) can downgrade ``optimal`` to
-``inaccurate``. Known trap (recorded in the tests): ProxQP has reported PRIMAL_INFEASIBLE on
+→ infeasible, reported only when the reference's least-squares stage confirms it
+(:func:`.output.confirm_infeasible`; else ``inaccurate`` with ``info["unconfirmed_infeasible"]``);
+SOLVED_CLOSEST_PRIMAL_FEASIBLE → inaccurate; NOT_RUN/other → error; then the loop's own
+residual check (:func:`.output.judge`) can downgrade ``optimal`` to ``inaccurate``.
+Input: :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
+which proxsuite's box handling would otherwise solve as if the box were not empty) gets
+:func:`.check.invalid_problem` (status ``error``), never a solver call. Known trap (recorded in the tests): ProxQP has reported PRIMAL_INFEASIBLE on
 about 1 % of feasible step problems; the loop then falls back, as for any non-optimal status.
 
 Profiles (``default`` = proxsuite's own tolerances; ``high`` as qpbenchmark's high accuracy;
@@ -70,7 +74,8 @@ import numpy as np
 import qpsolvers
 
 from .base import Backend, StepSolution, Status
-from .qpsolvers_ import error_solution, finite_or_none, judge, validate_problem
+from .check import check_step_problem, invalid_problem
+from .output import finite_or_none, infeasible_or_inaccurate, judge
 
 
 class ProxQPBackend(Backend):
@@ -144,11 +149,11 @@ class ProxQPBackend(Backend):
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
         """One ProxQP solve of the step problem on the persistent dense model."""
-        bad = validate_problem(problem)
+        bad = check_step_problem(problem)
         if bad is not None:
-            return error_solution(problem, bad)
+            return invalid_problem(problem, bad)
         n = int(problem.q.shape[0])
-        m = 0 if problem.A is None else int(problem.A.shape[0])
+        m = int(problem.A.shape[0])
         info: dict[str, Any] = {}
         setup_ns = solve_ns = 0
         iters = 0
@@ -196,13 +201,15 @@ class ProxQPBackend(Backend):
         except Exception as exc:  # never let a native failure escape into the loop
             self._qp = None
             self.reset()
-            return error_solution(problem, f"{type(exc).__name__}: {exc}")
+            return invalid_problem(problem, f"{type(exc).__name__}: {exc}")
 
         info["native_status"] = str(native)
         status = self._statuses.get(native, Status.ERROR)
+        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
         if status is Status.ERROR:
             info["error"] = f"ProxQP status {native}"
-        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
+        elif status is Status.INFEASIBLE:  # no x either way; confirmed or inaccurate
+            status = infeasible_or_inaccurate(problem, info, self.name)
         x, status = judge(problem, x_raw if usable else None, status, self.check_tol, info)
         y = z = None
         if status in (Status.OPTIMAL, Status.INACCURATE):
