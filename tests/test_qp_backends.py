@@ -197,16 +197,8 @@ def test_duals_satisfy_stationarity(name, feasible_set):
 
 @pytest.mark.parametrize("name", ALL + ["qpsolvers:scs"])
 def test_unknown_setting_raises(name):
-    with pytest.raises(SettingError) if name != "qpsolvers:scs" else _no_raise():
+    with pytest.raises(SettingError):
         solvers.make(name, not_a_setting=1)
-
-
-class _no_raise:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def test_settings_are_coerced_and_forwarded():
@@ -214,8 +206,9 @@ def test_settings_are_coerced_and_forwarded():
     assert b.settings["eps_abs"] == 1e-6 and b.settings["warm_start"] is False and b.settings["max_iter"] == 50
     q = solvers.make("qpsolvers:daqp", profile="high", iter_limit="500")
     assert q.kwargs == {"primal_tol": 1e-9, "iter_limit": 500}
-    s = solvers.make("qpsolvers:scs", eps_abs="1e-7")  # unknown solver: passed through, parsed
-    assert s.kwargs == {"eps_abs": 1e-7}
+    s = solvers.make("qpsolvers:scs", eps_abs="1e-7", max_iters="50")  # coerced to the native types
+    assert s.kwargs == {"eps_abs": 1e-7, "max_iters": 50}
+    assert solvers.make("qpsolvers:scs", profile="high").kwargs == {"eps_abs": 1e-9, "eps_rel": 0.0}
     assert solvers.make("qpsolvers:quadprog", profile="high").kwargs == {}
     with pytest.raises(SettingError):
         solvers.make("proxqp", eps_abs="tight")

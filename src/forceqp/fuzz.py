@@ -25,8 +25,8 @@ a random θ, the escape-velocity box at θ (:mod:`forceqp.bounds`), P = 2I, q = 
 The oracle (:func:`oracle`) calls no forceqp solver: r* = min over the box of ‖A x − b‖∞
 from an LP (scipy HiGHS, variables (x, t): min t s.t. −t ≤ A x − b ≤ t, lb ≤ x ≤ ub), and
 when r* ≤ :data:`FEASIBLE_TOL` the optimum x* from DAQP called directly (``daqp.solve``),
-kept only when Clarabel called directly (``clarabel.DefaultSolver``, tolerances 1e-12)
-agrees with it to WRONG_TOL / 10.
+accepted when its primal-dual triple passes a plain-numpy KKT check (:func:`kkt_violation`)
+at :data:`ORACLE_KKT_TOL`, else from Clarabel called directly under the same test.
 """
 
 from __future__ import annotations
@@ -217,7 +217,7 @@ class Oracle:
 
     r_star: float
     x_star: np.ndarray | None
-    by: str  # "daqp+clarabel" (they agree), "disagree", "none" (infeasible or a solver failed)
+    by: str  # "daqp", "clarabel" (whose KKT check passed), "none" (infeasible or no certificate)
 
     @property
     def feasible(self) -> bool:
@@ -244,28 +244,30 @@ def min_residual(problem: qpsolvers.Problem) -> float:
     return float(min(res.x[n], np.max(np.abs(A @ x - b)))) if m else 0.0
 
 
-def _clean(problem: qpsolvers.Problem, x: np.ndarray | None, tol: float = 1e-8) -> bool:
-    if x is None or not np.all(np.isfinite(x)):
-        return False
-    eq = np.max(np.abs(problem.A @ x - problem.b), initial=0.0)
-    box = max(0.0, float(np.max(problem.lb - x)), float(np.max(x - problem.ub)))
-    return max(eq, box) <= tol * (1.0 + np.max(np.abs(problem.b), initial=0.0))
+#: KKT violation (:func:`kkt_violation`) under which the oracle trusts a solver's optimum.
+ORACLE_KKT_TOL = 1e-9
 
 
-def daqp_optimum(problem: qpsolvers.Problem) -> np.ndarray | None:
-    """x* from DAQP's own API (simple bounds, then the m rows as equalities), or None."""
+def daqp_optimum(problem: qpsolvers.Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(x, y, z_box) from DAQP's own API (simple bounds, then the m rows as equalities, sense
+    5), or None when DAQP reports no solution. DAQP's λ has forceqp's sign convention
+    (P x + q + Aᵀ y + z_box = 0, z_box > 0 at an upper bound)."""
     import daqp
 
     n, m = problem.q.shape[0], problem.A.shape[0]
     bu = np.concatenate([problem.ub, problem.b])
     bl = np.concatenate([problem.lb, problem.b])
     sense = np.concatenate([np.zeros(n), np.full(m, 5)]).astype(np.int32)
-    x, _, flag, _ = daqp.solve(np.array(problem.P), np.array(problem.q), np.array(problem.A), bu, bl, sense)
-    return np.asarray(x, dtype=float) if int(flag) in (1, 2) else None
+    x, _, flag, info = daqp.solve(np.array(problem.P), np.array(problem.q), np.array(problem.A), bu, bl, sense)
+    if int(flag) not in (1, 2):
+        return None
+    lam = np.asarray(info["lam"], dtype=float)
+    return np.asarray(x, dtype=float), lam[n:], lam[:n]
 
 
-def clarabel_optimum(problem: qpsolvers.Problem) -> np.ndarray | None:
-    """x* from Clarabel's own API at tight tolerances (box as two nonnegative-cone blocks)."""
+def clarabel_optimum(problem: qpsolvers.Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(x, y, z_box) from Clarabel's own API at tolerances 1e-12 (C = [A; I; −I],
+    d = [b; ub; −lb], cones {0}^m × R₊^2n), or None when it does not report Solved."""
     import clarabel
     import scipy.sparse as sp
 
@@ -281,23 +283,21 @@ def clarabel_optimum(problem: qpsolvers.Problem) -> np.ndarray | None:
     sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(problem.P)), np.array(problem.q), C, d, cones, st).solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         return None
-    return np.asarray(sol.x, dtype=float)
+    z = np.asarray(sol.z, dtype=float)
+    return np.asarray(sol.x, dtype=float), z[:m], z[m:m + n] - z[m + n:]
 
 
 def oracle(problem: qpsolvers.Problem) -> Oracle:
-    """r* by LP; when r* ≤ FEASIBLE_TOL, x* = DAQP's optimum, trusted only when Clarabel's
-    agrees with it to WRONG_TOL / 10 (near-singular problems can leave two exact solvers
-    further apart than that: x* is then unknown, ``by = "disagree"``)."""
+    """r* by LP; when r* ≤ FEASIBLE_TOL, x* = DAQP's optimum when its (x, y, z_box) passes
+    :func:`kkt_violation` at :data:`ORACLE_KKT_TOL`, else Clarabel's under the same test, else
+    unknown."""
     r = min_residual(problem)
     if r > FEASIBLE_TOL:
         return Oracle(r, None, "none")
-    xd = daqp_optimum(problem)
-    xc = clarabel_optimum(problem)
-    okd, okc = _clean(problem, xd), _clean(problem, xc, 1e-7)
-    if okd and okc:
-        if np.max(np.abs(xd - xc)) <= 0.1 * WRONG_TOL:
-            return Oracle(r, xd, "daqp+clarabel")
-        return Oracle(r, None, "disagree")
+    for by, solve in (("daqp", daqp_optimum), ("clarabel", clarabel_optimum)):
+        out = solve(problem)
+        if out is not None and kkt_violation(problem, *out) <= ORACLE_KKT_TOL:
+            return Oracle(r, out[0], by)
     return Oracle(r, None, "none")
 
 
@@ -321,8 +321,9 @@ def kkt_violation(problem: qpsolvers.Problem, x: np.ndarray, y: np.ndarray | Non
                  float(np.max(np.maximum(lb - x, x - ub), initial=0.0)), 0.0)
     aty = A.T @ y
     stat = float(np.max(np.abs(problem.P @ x + problem.q + aty + z))) / (1.0 + float(np.max(np.abs(aty))))
-    zp, zm = np.maximum(z, 0.0), np.maximum(-z, 0.0)
-    comp = max(float(np.max(zp * np.abs(ub - x))), float(np.max(zm * np.abs(x - lb))))
+    up, lo = z > 0.0, z < 0.0  # z_i > 0 must sit on ub_i, z_i < 0 on lb_i (inf if that is ±inf)
+    comp = max(float(np.max(np.where(up, z * np.abs(ub - x), 0.0))),
+               float(np.max(np.where(lo, -z * np.abs(x - lb), 0.0))))
     return max(primal, stat, comp)
 
 

@@ -113,7 +113,7 @@ SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
         "normalize": True, "scale": 0.1, "adaptive_scale": True, "rho_x": 1e-6,
         "max_iters": 100000, "eps_abs": 1e-4, "eps_rel": 1e-4, "eps_infeas": 1e-7,
         "alpha": 1.5, "time_limit_secs": 0.0, "acceleration_lookback": 10,
-        "acceleration_interval": 10, "warm_start": False,
+        "acceleration_interval": 10,
     },
 }
 
