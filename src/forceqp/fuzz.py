@@ -32,7 +32,7 @@ at :data:`ORACLE_KKT_TOL`, else from Clarabel called directly under the same tes
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import qpsolvers
@@ -395,17 +395,26 @@ COUNT_KEYS: tuple[str, ...] = ("solves", "crashes", "optimal_wrong", "false_infe
                                "optimal_over_tol")
 
 
+def by_family(o: Outcome) -> tuple[str, str]:
+    return (o.backend, o.family)
+
+
+def by_setting(o: Outcome) -> tuple[str, str]:
+    return (o.backend, f"{o.profile} {o.mode}")
+
+
 def counts(outcomes: Iterable[Outcome], cases: Sequence[FuzzCase], oracles: dict[int, Oracle],
-           check_tol: dict[str, float]) -> dict[tuple[str, str], dict[str, int]]:
-    """(backend, family) → counts: solves, crashes, optimal-but-wrong (‖x − x*‖∞ > WRONG_TOL),
-    false infeasible (``infeasible`` on a problem feasible by construction or by the oracle),
-    bad input accepted (any status but ``error``), optimal with residual above the profile's
-    check tolerance."""
+           check_tol: dict[str, float], key: Callable[[Outcome], tuple[str, str]] = by_family,
+           ) -> dict[tuple[str, str], dict[str, int]]:
+    """key(outcome) (default (backend, family)) → counts: solves, crashes, optimal-but-wrong
+    (‖x − x*‖∞ > WRONG_TOL), false infeasible (``infeasible`` on a problem feasible by
+    construction or by the oracle), bad input accepted (any status but ``error``), optimal with
+    residual above the profile's check tolerance."""
     by_index = {c.index: c for c in cases}
     table: dict[tuple[str, str], dict[str, int]] = {}
     for o in outcomes:
         c = by_index[o.index]
-        row = table.setdefault((o.backend, o.family), dict.fromkeys(COUNT_KEYS, 0))
+        row = table.setdefault(key(o), dict.fromkeys(COUNT_KEYS, 0))
         row["solves"] += 1
         if o.status == "crash":
             row["crashes"] += 1
@@ -423,17 +432,18 @@ def counts(outcomes: Iterable[Outcome], cases: Sequence[FuzzCase], oracles: dict
     return table
 
 
-def markdown_table(table: dict[tuple[str, str], dict[str, int]], families: Sequence[str] = FAMILIES) -> list[str]:
-    """The counts as a Markdown table: one row per backend, per family the four counts
-    crashes / optimal-but-wrong / false infeasible / bad input accepted."""
+def markdown_table(table: dict[tuple[str, str], dict[str, int]], columns: Sequence[str] = FAMILIES) -> list[str]:
+    """The counts as a Markdown table: one row per backend, one column per family (or per
+    setting), each cell "crashes / optimal-but-wrong / false infeasible", and for bad input
+    "crashes / accepted"."""
     backends = sorted({k[0] for k in table}, key=lambda s: (s != "reference", s))
-    fams = [f for f in families if any(k[1] == f for k in table)]
-    head = ["backend", "solves"] + fams
+    cols = [f for f in columns if any(k[1] == f for k in table)]
+    head = ["backend", "solves"] + cols
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
     for be in backends:
-        solves = sum(table.get((be, f), {}).get("solves", 0) for f in fams)
+        solves = sum(table.get((be, f), {}).get("solves", 0) for f in cols)
         cells = [be, str(solves)]
-        for f in fams:
+        for f in cols:
             r = table.get((be, f))
             if r is None:
                 cells.append("—")
@@ -443,3 +453,6 @@ def markdown_table(table: dict[tuple[str, str], dict[str, int]], families: Seque
                 cells.append(f"{r['crashes']} / {r['optimal_wrong']} / {r['false_infeasible']}")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
+
+
+SETTINGS_COLUMNS: tuple[str, ...] = ("default fresh", "default warm", "high fresh", "high warm")
