@@ -72,9 +72,30 @@ def value_defect(P, q, A, b, lb, ub) -> int:
     return 0
 
 
+def _well_formed(P, q, A, b, lb, ub, G, h) -> bool:
+    """The fast path of :func:`structure_defect`: True exactly when it would return None for
+    these arrays (checked without building any message; the loop's problem takes this path)."""
+    _T = _ND
+    if not (type(P) is _T and type(q) is _T and type(A) is _T and type(b) is _T and type(lb) is _T
+            and type(ub) is _T and G is None and h is None):
+        return False
+    if not (P.dtype == _F64 and q.dtype == _F64 and A.dtype == _F64 and b.dtype == _F64
+            and lb.dtype == _F64 and ub.dtype == _F64):
+        return False
+    qs = q.shape
+    if len(qs) != 1 or qs[0] == 0:
+        return False
+    n = qs[0]
+    As = A.shape
+    return (P.shape == (n, n) and len(As) == 2 and As[1] == n and b.shape == (As[0],)
+            and lb.shape == qs and ub.shape == qs)
+
+
 def structure_defect(problem: qpsolvers.Problem) -> str | None:
     """The reason the problem's arrays do not have the step problem's types and shapes, or None."""
     P, q, A, b, lb, ub = problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub
+    if _well_formed(P, q, A, b, lb, ub, getattr(problem, "G", None), getattr(problem, "h", None)):
+        return None
     for name, v in (("P", P), ("q", q), ("A", A), ("b", b), ("lb", lb), ("ub", ub)):
         if type(v) is not _ND or v.dtype != _F64:
             got = "None" if v is None else f"{type(v).__name__} {getattr(v, 'dtype', '')}".strip()
