@@ -280,7 +280,10 @@ def test_proxqp_false_infeasible_is_reported_and_retried(feasible_set):
     for pr, xr in zip(probs[:256], xs[:256]):
         a = plain.solve(pr)
         if a.status is not Status.OPTIMAL:
-            assert a.status is Status.INFEASIBLE  # never silent
+            # ProxQP's own verdict is PRIMAL_INFEASIBLE; the least-squares stage finds the
+            # problem feasible, so it is reported inaccurate (never infeasible, never silent)
+            assert "infeasible" in a.info["native_status"].lower(), a.info
+            assert a.status is Status.INACCURATE and "unconfirmed_infeasible" in a.info, a.info
             false_inf += 1
         else:
             assert np.max(np.abs(a.x - xr)) <= 1e-6

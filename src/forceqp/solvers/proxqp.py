@@ -39,8 +39,10 @@ SOLVED_CLOSEST_PRIMAL_FEASIBLE → inaccurate; NOT_RUN/other → error; then the
 residual check (:func:`.output.judge`) can downgrade ``optimal`` to ``inaccurate``.
 Input: :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
 which proxsuite's box handling would otherwise solve as if the box were not empty) gets
-:func:`.check.invalid_problem` (status ``error``), never a solver call. Known trap (recorded in the tests): ProxQP has reported PRIMAL_INFEASIBLE on
-about 1 % of feasible step problems; the loop then falls back, as for any non-optimal status.
+:func:`.check.invalid_problem` (status ``error``), never a solver call.
+Known trap (recorded in the tests): ProxQP has reported PRIMAL_INFEASIBLE on feasible step
+problems; unconfirmed, such a verdict comes out ``inaccurate``, and the loop falls back, as
+for any non-optimal status.
 
 Profiles (``default`` = proxsuite's own tolerances; ``high`` as qpbenchmark's high accuracy;
 ProxQP has no polishing):
