@@ -31,6 +31,7 @@ from forceqp.bounds import escape_velocity_bounds
 from forceqp.problem import RELAXED_RHO, StepProblemBuffer, step_problem
 from forceqp.robot import IiwaKinematics
 from forceqp.solvers.base import Status, box_violation, eq_residual
+from forceqp.solvers.check import check_step_problem
 
 TRUE_LENGTHS = np.array([0.36, 0.42, 0.40, 0.26])
 LIM = 2.0
@@ -248,3 +249,28 @@ def test_every_backend_with_lb_equal_ub_feasible():
     np.testing.assert_allclose(ref.x, w, atol=1e-12)
     for name in solvers.available():
         check_backend(name, pr, False, ref)
+
+
+QP_SOLVER_BACKENDS = [n for n in solvers.available() if solvers.backend_class(n).is_qp_solver]
+
+
+@pytest.mark.parametrize("name", QP_SOLVER_BACKENDS)
+@settings(SETTINGS, max_examples=15)
+@given(joint=st.integers(0, 6), log_gap=st.floats(-15.0, 0.0), rows=st.sampled_from([3, 6]),
+       theta=st.lists(st.floats(-1.9, 1.9), min_size=7, max_size=7))
+def test_every_qp_backend_rejects_an_empty_box(name, joint, log_gap, rows, theta):
+    """lb > ub on one joint by any gap 1e-15 … 1 is bad input (status error), never optimal.
+
+    The fuzz found proxqp, qpsolvers:daqp, clarabel and piqp returning optimal for gaps up to
+    6.3e-5; an empty box is not an infeasible QP to be solved to a tolerance.
+    """
+    J = KIN.jacobian(np.array(theta), TRUE_LENGTHS, rows=rows)
+    lb, ub = -np.ones(7), np.ones(7)
+    gap = 10.0 ** log_gap
+    lb[joint], ub[joint] = 0.5 * gap, -0.5 * gap
+    pr = step_problem(J, J @ np.zeros(7), lb, ub)
+    sol = backend(name).solve(pr)
+    assert sol.status is Status.ERROR and "lb > ub" in sol.info.get("error", ""), (name, sol.status, sol.info)
+    assert np.all(sol.x == 0.0)
+    # one contract at the solver boundary: the same message from every backend
+    assert sol.info["error"] == check_step_problem(pr), (name, sol.info["error"])
