@@ -8,6 +8,11 @@ removes one name from :func:`available` instead of breaking ``import forceqp``.
     >>> backend = solvers.make("osqp", profile="high", max_iter=4000)
 
 ``qpsolvers:<name>`` reaches any solver that qpsolvers reports installed.
+
+The solver boundary is shared, not per backend: :mod:`.check` is the one check of the step
+problem and the one error constructor (every backend), :mod:`.output` the one classification
+of a QP solver's answer (the loop's residual check, confirmed infeasibility) used by every
+QP-solver backend; no backend module imports another backend's module.
 """
 
 from __future__ import annotations
