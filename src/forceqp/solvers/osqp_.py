@@ -44,8 +44,8 @@ high       eps_abs = 1e-9, eps_rel = 0, polish = True, max_iter = 20000
 =========  ===========================================================
 
 ``high`` raises max_iter beyond qpbenchmark's choice: at 1e-9 OSQP needs more than 4000
-iterations on about 1.5 % of the random step problems (p99 ≈ 8500 iterations), and with
-4000 its agreement with the reference falls to about 98 %.
+iterations on a share of the random step problems, and with 4000 its agreement with the
+reference falls below the 99 % that tests/test_qp_backends.py requires.
 
 Known traps (tested in tests/test_qp_backends.py, not hidden): at the default tolerance OSQP
 reports ``solved`` 1e-4 and more away from the optimum on about half of the random step

@@ -58,9 +58,9 @@ Iteration caps (both profiles): ``max_iter = 300`` outer and ``max_iter_in = 30`
 iterations instead of proxsuite's 10000 / 1500. On a degenerate infeasible step (lb = ub on a
 joint with an unreachable b, or a singular J with b asking for motion along its null row)
 proxsuite's infeasibility detection does not fire and its own caps let one solve run for
-40–100 s (≈ 10⁷ inner iterations); with these caps it ends in ≈ 15 ms with
-``iteration_limit`` (the loop then falls back). On feasible step problems ProxQP needs ≤ 20
-iterations, so the caps never bind there (tests/test_qp_backends.py agreement test).
+tens of seconds; with these caps it ends with ``iteration_limit`` within a few
+milliseconds (the loop then falls back). On feasible step problems ProxQP needs far fewer
+iterations, so the caps do not bind there (tests/test_qp_backends.py agreement test).
 
 Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
 call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.

@@ -6,8 +6,7 @@ lb ≤ x ≤ ub`` with P = 2I, A = J(θ, â), b = ẋ̂_r. There is **no persist
 qpsolvers converts the problem and builds a fresh native solver object on every call, and
 nothing is warm-started (most of its solvers ignore ``initvals``). That per-call overhead is
 the point of comparison with the native backends (:mod:`.osqp_`, :mod:`.proxqp`,
-:mod:`.clarabel_`); through qpsolvers, OSQP and Clarabel take more than 1 ms per call on
-these 7-variable problems.
+:mod:`.clarabel_`; the per-call times are in benchmarks/README.md).
 
 Settings are forwarded to the solver as keyword arguments. qpsolvers passes ``**kwargs`` on
 to the native solver unchecked (a misspelt name is silently ignored by some solvers, an
@@ -49,8 +48,8 @@ nothing but failure (quadprog, daqp, highs through qpsolvers) are diagnosed the 
 ``infeasible`` when confirmed, else ``error`` ("found no solution although the problem is
 feasible").
 Known case: quadprog (Goldfarb–Idnani) raises "constraints are inconsistent" on degenerate
-feasible problems — 6 task rows with the optimum on 2–3 bounds at once, ~10 % of the
-6-row active-bound random problems — which therefore come out ``error``, never ``optimal``.
+feasible problems — 6 task rows with the optimum on 2–3 bounds at once — which therefore
+come out ``error``, never ``optimal`` (its agreement rate in tests/test_qp_backends.py).
 ``info["native_status"]`` keeps the native word (or "found"/"not found").
 """
 
