@@ -48,7 +48,8 @@ high       tol_gap_abs = 1e-9, tol_gap_rel = 0, tol_feas = 1e-9
 =========  ===================================================================
 
 Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
-call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
+call — what a step costs the solver; the update alone is also in ``info["update_ns"]``. The
+confirmation of an infeasible verdict is timed apart, in ``info["confirm_ns"]``.
 ``setup_ns`` is the ``DefaultSolver`` construction.
 """
 

@@ -53,7 +53,8 @@ problems, and with eps 1e-6 + polishing it has produced 1e9-sized "solutions" on
 with active bounds; the residual check catches the infeasible ones as ``inaccurate``.
 
 Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
-call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
+call — what a step costs the solver; the update alone is also in ``info["update_ns"]``. The
+confirmation of an infeasible verdict is timed apart, in ``info["confirm_ns"]``.
 ``setup_ns`` is the object construction (``setup``) on the first step or a rebuild.
 """
 

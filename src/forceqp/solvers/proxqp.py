@@ -63,7 +63,8 @@ milliseconds (the loop then falls back). On feasible step problems ProxQP needs 
 iterations, so the caps do not bind there (tests/test_qp_backends.py agreement test).
 
 Timing: ``solve_ns`` is the per-step data ``update`` (and warm start) plus the ``solve``
-call — what a step costs the solver; the update alone is also in ``info["update_ns"]``.
+call — what a step costs the solver; the update alone is also in ``info["update_ns"]``. The
+confirmation of an infeasible verdict is timed apart, in ``info["confirm_ns"]``.
 ``setup_ns`` is the object construction plus ``init``.
 """
 
