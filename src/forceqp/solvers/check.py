@@ -11,7 +11,8 @@ as :mod:`forceqp.problem` builds it:
   (n,) with m ≥ 0, n ≥ 1; there are no inequality rows (G, h are None);
 - P is diagonal with finite positive entries (P = 2I, or diag(2I, 2ρI) when relaxed);
 - q, A, b are finite; lb and ub have no NaN (±inf is allowed), and lb ≤ ub entrywise
-  (any gap, however small, is rejected: an empty box is bad input, not an infeasible QP).
+  (any gap, however small, is rejected, and so are lb = +inf and ub = −inf: an empty box is bad
+  input, not an infeasible QP).
 
 The structural part (types, shapes) is plain Python; the value part is one compiled pass,
 :func:`value_defect`, that compiled backends call from inside their own kernels.
@@ -34,7 +35,7 @@ VALUE_MESSAGES = (
     "q has non-finite entries",
     "A or b has non-finite entries",
     "lb or ub has NaN entries",
-    "lb > ub: the box is empty",
+    "lb > ub (or lb = +inf, ub = -inf): the box is empty",
 )
 
 _ND = np.ndarray
@@ -67,7 +68,7 @@ def value_defect(P, q, A, b, lb, ub) -> int:
         if np.isnan(lb[i]) or np.isnan(ub[i]):
             return 4
     for i in range(n):
-        if lb[i] > ub[i]:
+        if lb[i] > ub[i] or lb[i] == np.inf or ub[i] == -np.inf:
             return 5
     return 0
 
