@@ -60,22 +60,24 @@ def force_flow(W: np.ndarray, gamma: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 
 @njit(cache=True)
-def length_flow(a: np.ndarray, gamma: np.ndarray, lo: float, hi: float, Y: np.ndarray,
+def length_flow(a: np.ndarray, gamma: np.ndarray, lo: np.ndarray, hi: np.ndarray, Y: np.ndarray,
                 xdot: np.ndarray, dt: float) -> None:
-    """â ← exact flow of dâ/dt = −Γ₂Yᵀ(Yâ − ẋ) over dt (Y, ẋ frozen), then projection.
+    """â ← exact flow of dâ/dt = −Γ₂Yᵀ(Yâ − ẋ) over dt (Y, ẋ frozen), then projection of each
+    â_i onto [lo_i, hi_i] (any parameter count: Y is 3 × len(â)).
 
     â⁺ = â − Γ₂Yᵀ · dt φ₁(−K dt) e₀ with K = YΓ₂Yᵀ, e₀ = Yâ − ẋ, φ₁(z) = (e^z − 1)/z. For
     ‖K dt‖ < 1/2 (the usual case at 1 kHz) φ₁ is summed as its Taylor series on the vector
     e₀ (16 terms: truncation < 1e-17 relative); otherwise through the eigen-decomposition.
     """
-    GYt = np.empty((4, 3))
-    for i in range(4):
+    m = a.shape[0]
+    GYt = np.empty((m, 3))
+    for i in range(m):
         for r in range(3):
             GYt[i, r] = gamma[i] * Y[r, i]
     e0 = np.empty(3)
     for r in range(3):
         acc = -xdot[r]
-        for i in range(4):
+        for i in range(m):
             acc += Y[r, i] * a[i]
         e0[r] = acc
     K = np.empty((3, 3))
@@ -83,7 +85,7 @@ def length_flow(a: np.ndarray, gamma: np.ndarray, lo: float, hi: float, Y: np.nd
     for r in range(3):
         for c in range(3):
             acc = 0.0
-            for i in range(4):
+            for i in range(m):
                 acc += Y[r, i] * GYt[i, c]
             K[r, c] = acc * dt
             norm2 += K[r, c] * K[r, c]
@@ -104,9 +106,9 @@ def length_flow(a: np.ndarray, gamma: np.ndarray, lo: float, hi: float, Y: np.nd
         for r in range(3):
             v[r] *= _phi(max(lam[r], 0.0) / dt, dt)
         w = Q @ v
-    for i in range(4):
+    for i in range(m):
         step = GYt[i, 0] * w[0] + GYt[i, 1] * w[1] + GYt[i, 2] * w[2]
-        a[i] = min(max(a[i] - step, lo), hi)
+        a[i] = min(max(a[i] - step, lo[i]), hi[i])
 
 
 class ForceAdaptation:
@@ -134,14 +136,22 @@ class ForceAdaptation:
 
 
 class LengthAdaptation:
-    """â = [D̂1, D̂3, D̂5, D̂7] under (3.11d), integrated exactly per step, projected on its range."""
+    """â (the chapter's [D̂1, D̂3, D̂5, D̂7], or any robot's learnable parameters) under (3.11d),
+    integrated exactly per step, projected on its range: ``length_range`` is one [lo, hi] pair
+    for every parameter or a (2, len(a0)) array of per-parameter bounds."""
 
     def __init__(self, a0: np.ndarray, gamma: np.ndarray, length_range: np.ndarray) -> None:
         self.a = np.array(a0, float)
         self.gamma = np.asarray(gamma, float)
-        self.lo, self.hi = float(length_range[0]), float(length_range[1])
+        rng = np.asarray(length_range, float)
+        if rng.ndim == 1:
+            rng = np.repeat(rng[:, None], len(self.a), axis=1)
+        self.lo, self.hi = rng[0].copy(), rng[1].copy()
+        if self.gamma.shape != self.a.shape or self.lo.shape != self.a.shape:
+            raise ValueError(f"{len(self.a)} parameters need as many gains and bounds, got gains "
+                             f"{self.gamma.shape} and bounds {rng.shape}")
         np.clip(self.a, self.lo, self.hi, out=self.a)
 
     def update(self, Y: np.ndarray, xdot: np.ndarray, dt: float) -> None:
-        """One step of dâ/dt = −Γ₂ Yᵀ(Y â − ẋ) with Y (3×4) and ẋ (3) frozen over dt."""
+        """One step of dâ/dt = −Γ₂ Yᵀ(Y â − ẋ) with Y (3×len(â)) and ẋ (3) frozen over dt."""
         length_flow(self.a, self.gamma, self.lo, self.hi, Y, xdot, dt)

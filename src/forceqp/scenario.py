@@ -33,6 +33,15 @@ ETA_CHOICES = ("measured", "printed")
 
 @dataclass(frozen=True)
 class RobotSpec:
+    """The ``[robot]`` table, resolved.
+
+    ``lengths``/``lengths_estimate`` hold the true and initial learnable kinematic parameters p
+    of any model (``params``/``params_estimate`` name them so): [D1, D3, D5, D7] for
+    ``iiwa-dh``; for a URDF model the non-zero translation components of the chain's joint
+    placements and of the tool point (:mod:`forceqp.robots.urdf`), ``param_names`` in order.
+    ``urdf`` is the resolved absolute path (None for ``iiwa-dh``).
+    """
+
     theta0: np.ndarray
     theta_min: np.ndarray
     theta_max: np.ndarray
@@ -40,6 +49,31 @@ class RobotSpec:
     dtheta_max: np.ndarray
     lengths: np.ndarray
     lengths_estimate: np.ndarray
+    model: str = "iiwa-dh"
+    urdf: str | None = None
+    end_effector: str | None = None
+    tool_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    base_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    base_rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    kinematic_error: float = 0.0
+    joint_names: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 8))
+    param_names: tuple[str, ...] = ("D1", "D3", "D5", "D7")
+    param_kinds: tuple[str, ...] = ("length",) * 4
+
+    @property
+    def params(self) -> np.ndarray:
+        """The true learnable parameters p (``lengths``)."""
+        return self.lengths
+
+    @property
+    def params_estimate(self) -> np.ndarray:
+        """The controller's initial estimate p̂(0) (``lengths_estimate``)."""
+        return self.lengths_estimate
+
+    @property
+    def n(self) -> int:
+        """Joint count of the chain."""
+        return len(self.theta0)
 
 
 @dataclass(frozen=True)
@@ -262,8 +296,9 @@ def _table(parent: _Reader, k: str, required: bool) -> _Reader | None:
     return _Reader(parent.source, v, f"{k}.")
 
 
-def _limits(r: _Reader, lo: str, hi: str) -> tuple[np.ndarray, np.ndarray]:
-    a, b = r.vector(lo, 7), r.vector(hi, 7)
+def _limits(r: _Reader, lo: str, hi: str, n: int = 7, default_lo: Any = None,
+            default_hi: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    a, b = r.vector(lo, n, default_lo), r.vector(hi, n, default_hi)
     bad = np.nonzero(a > b)[0]
     if bad.size:
         i = int(bad[0])
@@ -288,6 +323,119 @@ def _in_plane_axes(r: _Reader, normal: np.ndarray) -> tuple[np.ndarray, np.ndarr
     if abs(np.dot(u, v)) > UNIT_TOL:
         raise r.err("v", f"u and v must be orthogonal (u·v = {np.dot(u, v):.3g})")
     return u, v
+
+
+ROBOT_MODELS = ("iiwa-dh", "iiwa14", "panda", "ur5e", "urdf")
+_URDF_ONLY_KEYS = ("urdf", "end_effector", "tool_offset", "base_position", "base_rpy",
+                   "kinematic_error")
+
+
+def _scenario_dir(source: str) -> pathlib.Path:
+    """The folder a relative ``robot.urdf`` is resolved against (the scenario file's)."""
+    p = pathlib.Path(source)
+    return p.parent.resolve() if p.is_file() else pathlib.Path.cwd()
+
+
+def _check_theta0(r: _Reader, theta0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  names: tuple[str, ...] | None = None) -> None:
+    outside = np.nonzero((theta0 < lo) | (theta0 > hi))[0]
+    if outside.size:
+        i = int(outside[0])
+        who = f"joint {i + 1}" + (f" ({names[i]})" if names else "")
+        raise r.err("theta0", f"{who} at {theta0[i]} rad is outside its limits [{lo[i]}, {hi[i]}]")
+
+
+def _parse_robot(top: _Reader) -> RobotSpec:
+    """``[robot]``: the chapter's D-H arm (default) or a URDF chain (README, "Your robot")."""
+    rr = _table(top, "robot", True)
+    assert rr is not None
+    model = rr.string("model", "iiwa-dh", ROBOT_MODELS)
+    if model == "iiwa-dh":
+        for k in _URDF_ONLY_KEYS:
+            if rr.has(k):
+                raise rr.err(k, "not valid with model = 'iiwa-dh' (only for URDF models)")
+        theta0 = rr.vector("theta0", 7)
+        theta_min, theta_max = _limits(rr, "theta_min", "theta_max")
+        dtheta_min, dtheta_max = _limits(rr, "dtheta_min", "dtheta_max")
+        _check_theta0(rr, theta0, theta_min, theta_max)
+        lengths = rr.vector("lengths", 4, positive=True)
+        lengths_est = rr.vector("lengths_estimate", 4, list(lengths), positive=True)
+        rr.finish()
+        return RobotSpec(theta0, theta_min, theta_max, dtheta_min, dtheta_max, lengths, lengths_est)
+    from .robots.registry import ROBOTS
+    from .robots.urdf import RobotDescriptionError, load_chain
+
+    for k in ("lengths", "lengths_estimate"):
+        if rr.has(k):
+            raise rr.err(k, f"only with model = 'iiwa-dh' (model '{model}' learns its joint "
+                            "placements: see kinematic_error)")
+    if model == "urdf":
+        raw = rr.string("urdf")
+        path = pathlib.Path(raw)
+        if not path.is_absolute():
+            path = _scenario_dir(rr.source) / path
+        end_effector = rr.string("end_effector")
+    else:
+        if rr.has("urdf"):
+            raise rr.err("urdf", f"only with model = 'urdf' (model '{model}' is a shipped robot)")
+        shipped = ROBOTS[model]
+        path = shipped.path
+        end_effector = rr.string("end_effector", shipped.end_effector)
+    tool_offset = rr.vector("tool_offset", 3, [0.0, 0.0, 0.0])
+    base_position = rr.vector("base_position", 3, [0.0, 0.0, 0.0])
+    base_rpy = rr.vector("base_rpy", 3, [0.0, 0.0, 0.0])
+    kinematic_error = rr.number("kinematic_error", 0.0)
+    try:
+        chain = load_chain(path, end_effector, tool_offset)
+    except RobotDescriptionError as exc:
+        raise rr.err(exc.key, exc.problem) from None
+    names, n = chain.joint_names, len(chain.joint_names)
+    raw0 = rr.raw("theta0", True)
+    if isinstance(raw0, list) and len(raw0) != n:
+        raise rr.err("theta0", f"must have {n} entries, one per joint of the chain to "
+                               f"'{end_effector}' ({', '.join(names)}), got {len(raw0)}")
+    theta0 = rr.vector("theta0", n)
+    lim = chain.limits
+    theta_min, theta_max = _limits(rr, "theta_min", "theta_max", n, lim.theta_min, lim.theta_max)
+    dtheta_min, dtheta_max = _limits(rr, "dtheta_min", "dtheta_max", n, lim.dtheta_min,
+                                     lim.dtheta_max)
+    bad = [names[i] for i in range(n) if not (np.isfinite(dtheta_min[i]) and np.isfinite(dtheta_max[i]))]
+    if bad:
+        raise rr.err("dtheta_max", f"joint(s) without a usable velocity limit (0 or missing) in "
+                                   f"{path.name}: {', '.join(bad)}; give dtheta_min and dtheta_max")
+    _check_theta0(rr, theta0, theta_min, theta_max, names)
+    rr.finish()
+    params = chain.params.copy()
+    estimate = params.copy()
+    sign = 1.0
+    for k, kind in enumerate(chain.param_kind):
+        if kind == "length":
+            estimate[k] += sign * kinematic_error
+            sign = -sign
+    return RobotSpec(theta0, theta_min, theta_max, dtheta_min, dtheta_max, params, estimate,
+                     model=model, urdf=str(path), end_effector=end_effector,
+                     tool_offset=tool_offset, base_position=base_position, base_rpy=base_rpy,
+                     kinematic_error=kinematic_error, joint_names=names,
+                     param_names=chain.param_names, param_kinds=chain.param_kind)
+
+
+def _check_param_ranges(top: _Reader, robot: RobotSpec, controller: "ControllerSpec") -> None:
+    """A URDF model's true and initial parameters must lie in their projection boxes (3.11d)."""
+    if robot.model == "iiwa-dh":
+        return
+    from .robots.urdf import param_ranges
+
+    lo, hi = param_ranges(robot.param_kinds, robot.lengths, controller.length_range)
+    for what, key, vec in (("true value", "controller.length_range", robot.lengths),
+                           ("initial estimate", "robot.kinematic_error", robot.lengths_estimate)):
+        bad = np.nonzero((vec < lo) | (vec > hi))[0]
+        if bad.size:
+            k = int(bad[0])
+            raise ScenarioError(top.source, key,
+                                f"the {what} {vec[k]:.6g} of parameter '{robot.param_names[k]}' lies "
+                                f"outside its projection range [{lo[k]:.6g}, {hi[k]:.6g}] (a length keeps "
+                                "its URDF sign and its magnitude in controller.length_range)")
+
 
 
 def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
@@ -333,19 +481,20 @@ def _parse_force(top: _Reader) -> ForceProfile:
     return force
 
 
-def _parse_controller(top: _Reader) -> ControllerSpec:
+def _parse_controller(top: _Reader, n_params: int = 4) -> ControllerSpec:
+    """``[controller]``; ``gamma_a`` has one entry per learnable kinematic parameter."""
     r = _table(top, "controller", False)
-    if r is None:
-        return ControllerSpec()
     d = ControllerSpec()
+    if r is None:
+        return d if n_params == 4 else dataclasses.replace(d, gamma_a=np.full(n_params, d.gamma_a[0]))
     ga_raw = r.raw("gamma_a", False)
     r.used.discard("gamma_a")
     if isinstance(ga_raw, list):
-        gamma_a = r.vector("gamma_a", 4, positive=True)
+        gamma_a = r.vector("gamma_a", n_params, positive=True)
     elif ga_raw is None:
-        gamma_a = d.gamma_a
+        gamma_a = np.full(n_params, d.gamma_a[0])
     else:
-        gamma_a = np.full(4, r.number("gamma_a", positive=True))
+        gamma_a = np.full(n_params, r.number("gamma_a", positive=True))
     r.used.add("gamma_a")
     c = ControllerSpec(
         alpha=r.number("alpha", d.alpha, positive=True),
@@ -396,20 +545,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     task = top.string("task", choices=TASKS)
     settle_time = top.number("settle_time", 2.0, nonneg=True)
 
-    rr = _table(top, "robot", True)
-    assert rr is not None
-    theta0 = rr.vector("theta0", 7)
-    theta_min, theta_max = _limits(rr, "theta_min", "theta_max")
-    dtheta_min, dtheta_max = _limits(rr, "dtheta_min", "dtheta_max")
-    outside = np.nonzero((theta0 < theta_min) | (theta0 > theta_max))[0]
-    if outside.size:
-        i = int(outside[0])
-        raise rr.err("theta0", f"joint {i + 1} at {theta0[i]} rad is outside its limits "
-                               f"[{theta_min[i]}, {theta_max[i]}]")
-    lengths = rr.vector("lengths", 4, positive=True)
-    lengths_est = rr.vector("lengths_estimate", 4, list(lengths), positive=True)
-    rr.finish()
-    robot = RobotSpec(theta0, theta_min, theta_max, dtheta_min, dtheta_max, lengths, lengths_est)
+    robot = _parse_robot(top)
 
     sr = _table(top, "surface", True)
     assert sr is not None
@@ -426,7 +562,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
 
     path = _parse_path(top, surface)
     force = _parse_force(top)
-    controller = _parse_controller(top)
+    controller = _parse_controller(top, len(robot.lengths))
+    _check_param_ranges(top, robot, controller)
     faults = _parse_faults(top)
     top.finish()
     return Scenario(name=name, duration=duration, dt=dt, task=task, robot=robot, surface=surface,

@@ -74,13 +74,15 @@ class Controller:
         fallback: name or object with ``solve(problem)`` (``"reference"``: the least-squares
             compromise), applied to QP-solver backends' unusable answers.
         relaxed, rho: solve the always-feasible relaxed problem (slack weight ρ).
+        params_range: projection box of p̂ as a (2, n_params) array (default: the config's
+            ``length_range`` on every parameter).
     """
 
     def __init__(self, robot: RobotModel, params0: np.ndarray, plane_point: np.ndarray,
                  plane_normal: np.ndarray, stiffness0: float, damping0: float, path: Path,
                  force: ForceProfile, config: ControllerSpec, rows: int, dt: float,
                  backend: Backend, fallback: str | Any = "reference", relaxed: bool = False,
-                 rho: float = RELAXED_RHO) -> None:
+                 rho: float = RELAXED_RHO, params_range: np.ndarray | None = None) -> None:
         self.robot, self.n, self.rows, self.dt = robot, robot.n, rows, float(dt)
         self.config = config
         self.path, self.force_profile = path, force
@@ -91,6 +93,7 @@ class Controller:
         self.reference = AdmittanceReference(normal, float(normal @ np.asarray(plane_point, float)),
                                              config.tangential_gain, config.orientation_gain, rows)
         self._p0 = np.array(params0, float)
+        self._p_range = config.length_range if params_range is None else np.asarray(params_range, float)
         self._w0 = (float(stiffness0), float(damping0))
         self.force_law: ForceAdaptation
         self.param_law: LengthAdaptation
@@ -117,23 +120,23 @@ class Controller:
                       fallback: str | Any = "reference", robot: RobotModel | None = None,
                       ) -> "Controller":
         """The scenario's controller (its believed surface, initial estimates and gains)."""
-        from .assemble import robot_model
+        from .assemble import params_estimate, params_range, robot_model
         from ..scenario import load_scenario
 
         sc = load_scenario(scenario)
         ct, sf = sc.controller, sc.surface
         backend = build_backend(solver, profile, settings, sc.dt, ct.epsilon)
         robot = robot if robot is not None else robot_model(sc)
-        return cls(robot, sc.robot.lengths_estimate, sf.point, sf.normal, sf.stiffness_estimate,
+        return cls(robot, params_estimate(sc), sf.point, sf.normal, sf.stiffness_estimate,
                    sf.damping_estimate, sc.path, sc.force, ct, sc.rows, sc.dt, backend,
-                   fallback=fallback, relaxed=relaxed, rho=rho)
+                   fallback=fallback, relaxed=relaxed, rho=rho, params_range=params_range(sc))
 
     # -- state ----------------------------------------------------------------------------
     def _reset_estimates(self) -> None:
         ct = self.config
         self.force_law = ForceAdaptation(self._w0[0], self._w0[1], ct.gamma_w, ct.stiffness_range,
                                          ct.damping_range)
-        self.param_law = LengthAdaptation(self._p0, ct.gamma_a, ct.length_range)
+        self.param_law = LengthAdaptation(self._p0, ct.gamma_a, self._p_range)
 
     def reset(self, theta0: np.ndarray, rotation_d: np.ndarray | None = None) -> None:
         """Start a run at θ0: estimates back to their initial values, the backend's state
