@@ -11,10 +11,14 @@ SHIPPED = {"fixed-point-pjmi": 5.0, "fixed-point-pjmi-neg": 5.0, "fixed-points":
            "circle": 20.0, "rhodonea": 30.0}
 
 
+ROBOT_SCENARIOS = {"iiwa14-circle", "panda-circle", "ur5e-circle"}
+
+
 def test_every_shipped_scenario_loads():
-    assert set(shipped_scenarios()) == set(SHIPPED)
+    assert set(shipped_scenarios()) == set(SHIPPED) | ROBOT_SCENARIOS
     for name, duration in SHIPPED.items():
         sc = load_scenario(name)
+        assert sc.robot.model == "iiwa-dh"
         assert sc.name == name and sc.duration == duration and sc.dt == 0.001
         assert sc.settle_time == 2.0
         np.testing.assert_allclose(sc.robot.theta0, [0, np.pi / 3, 0, np.pi / 3, 0, np.pi / 3, 0])
