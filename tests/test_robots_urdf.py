@@ -370,3 +370,52 @@ def test_update_is_deterministic_and_views_stay_consistent():
     np.testing.assert_array_equal(a.position_at(a.true_params), x1)
     x_ref, _, _ = _oracle(r.path, r.end_effector, (0, 0, 0), (0, 0, 0), (0, 0, 0), a.joint_names, t1)
     np.testing.assert_allclose(x1, x_ref, atol=1e-12)
+
+
+def test_copying_path_equals_the_zero_copy_view():
+    """The per-update copy used when Pinocchio's rotations are not one strided block gives the
+    same numbers as the zero-copy view."""
+    r = ROBOTS["ur5e"]
+    a, b = UrdfRobot(r.path, r.end_effector), UrdfRobot(r.path, r.end_effector)
+    assert a._Rj_view is not None
+    b._Rj_view = None
+    b._Rj = np.zeros((b.n + 1, 3, 3))
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        th = rng.uniform(-3, 3, 6)
+        np.testing.assert_array_equal(a.jacobian(th, a.true_params), b.jacobian(th, b.true_params))
+
+
+def test_parameter_law_for_any_count_is_the_exact_flow():
+    """(3.11d) with 9 parameters and per-parameter bounds (some negative) equals the exact
+    solution of the linear ODE dâ/dt = −ΓYᵀ(Yâ − ẋ) (scipy's expm), and projects per entry."""
+    from scipy.linalg import expm
+
+    from forceqp.adaptation import LengthAdaptation
+
+    rng = np.random.default_rng(4)
+    m = 9
+    a0 = rng.uniform(-0.5, 0.5, m)
+    gamma = rng.uniform(50, 150, m)
+    Y = rng.normal(size=(3, m)) * 0.3
+    xdot = rng.normal(size=3) * 0.05
+    dt = 0.01
+    law = LengthAdaptation(a0, gamma, np.vstack([np.full(m, -10.0), np.full(m, 10.0)]))
+    law.update(Y, xdot, dt)
+    G = np.diag(gamma)
+    A = np.zeros((m + 1, m + 1))
+    A[:m, :m] = -G @ Y.T @ Y
+    A[:m, m] = G @ Y.T @ xdot
+    exact = (expm(A * dt) @ np.append(a0, 1.0))[:m]
+    np.testing.assert_allclose(law.a, exact, atol=1e-12, rtol=0)
+    # per-entry projection: entry 0 held in [-0.2, -0.1], entry 1 in [0.1, 0.2]
+    lo, hi = np.full(m, -10.0), np.full(m, 10.0)
+    lo[0], hi[0], lo[1], hi[1] = -0.2, -0.1, 0.1, 0.2
+    law = LengthAdaptation(np.zeros(m), gamma, np.vstack([lo, hi]))
+    assert law.a[0] == -0.1 and law.a[1] == 0.1
+    for _ in range(20):  # steps that push the estimate around stay inside each entry's own box
+        law.update(rng.normal(size=(3, m)), rng.normal(size=3), dt)
+        assert np.all(law.a >= lo) and np.all(law.a <= hi)
+    assert 0.1 <= law.a[1] <= 0.2 and -0.2 <= law.a[0] <= -0.1
+    with pytest.raises(ValueError):
+        LengthAdaptation(np.zeros(m), np.ones(4), [0.05, 1.0])
