@@ -6,6 +6,16 @@ number, a normal that is not unit (1e-9), in-plane axes that are not orthonormal
 plane (1e-9), dt ≤ 0, duration ≤ 0, a limit with min > max, θ0 outside its limits, or a path
 off the surface (1e-9) raises one :class:`~forceqp.errors.ScenarioError` naming the file, the
 key and the problem. The schema is documented in README.md ("Scenario schema").
+
+``[robot]`` selects the arm with ``model``: the chapter's D-H iiwa (``"iiwa-dh"``, default:
+``theta0``, the four limit vectors and ``lengths`` required), a shipped URDF robot (``"iiwa14"``,
+``"panda"``, ``"ur5e"``) or the user's own (``"urdf"`` with ``urdf``, a path relative to the
+scenario file or absolute, and ``end_effector``). URDF models take ``tool_offset``,
+``base_position``, ``base_rpy``, ``kinematic_error`` and optional limit overrides (default: the
+URDF's); ``theta0`` has one entry per joint of the chain. A missing or malformed URDF, an
+unknown frame, an unsupported joint type, a joint without a usable velocity limit, a θ0 of the
+wrong length (the message names the chain's joints) or outside the limits, ``lengths`` with a
+URDF model, and an initial estimate outside the parameters' projection box are ScenarioErrors.
 """
 
 from __future__ import annotations
