@@ -240,20 +240,19 @@ def _basis(Rj, theta, kinds, axes, Rb, Rf, pframe, pcomp, Z, U, JK, R_tool):
     ``Rj[j]`` is the model-frame rotation of joint j (0 = root). Module docstring for the math.
     """
     n = theta.shape[0]
-    m = np.empty(3)
     for i in range(n):
+        mx = Rj[i + 1, 0, 0] * axes[i, 0] + Rj[i + 1, 0, 1] * axes[i, 1] + Rj[i + 1, 0, 2] * axes[i, 2]
+        my = Rj[i + 1, 1, 0] * axes[i, 0] + Rj[i + 1, 1, 1] * axes[i, 1] + Rj[i + 1, 1, 2] * axes[i, 2]
+        mz = Rj[i + 1, 2, 0] * axes[i, 0] + Rj[i + 1, 2, 1] * axes[i, 1] + Rj[i + 1, 2, 2] * axes[i, 2]
         for r in range(3):
-            m[r] = Rj[i + 1, r, 0] * axes[i, 0] + Rj[i + 1, r, 1] * axes[i, 1] + Rj[i + 1, r, 2] * axes[i, 2]
-        for r in range(3):
-            Z[r, i] = Rb[r, 0] * m[0] + Rb[r, 1] * m[1] + Rb[r, 2] * m[2]
+            Z[r, i] = Rb[r, 0] * mx + Rb[r, 1] * my + Rb[r, 2] * mz
     for k in range(pframe.shape[0]):
         f, c = pframe[k], pcomp[k]
         if c >= 0:
-            for r in range(3):
-                m[r] = Rj[f, r, c]
-            ux = Rb[0, 0] * m[0] + Rb[0, 1] * m[1] + Rb[0, 2] * m[2]
-            uy = Rb[1, 0] * m[0] + Rb[1, 1] * m[1] + Rb[1, 2] * m[2]
-            uz = Rb[2, 0] * m[0] + Rb[2, 1] * m[1] + Rb[2, 2] * m[2]
+            mx, my, mz = Rj[f, 0, c], Rj[f, 1, c], Rj[f, 2, c]
+            ux = Rb[0, 0] * mx + Rb[0, 1] * my + Rb[0, 2] * mz
+            uy = Rb[1, 0] * mx + Rb[1, 1] * my + Rb[1, 2] * mz
+            uz = Rb[2, 0] * mx + Rb[2, 1] * my + Rb[2, 2] * mz
             last = f  # joints 0..f-1 (0-based) turn frame f
         else:  # prismatic scale of joint f (1-based): u = z θ
             j = f - 1
