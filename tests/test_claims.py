@@ -109,3 +109,25 @@ def test_the_report_renders_verdict_numbers_and_measurement():
     bounds = next(x for x in lines if "keep every bound" in x)
     assert "`rnn` on `circle`: angle 0 rad, velocity 0.2 rad/s over 40 steps" in bounds
     assert "≤ 1e-06" in bounds
+
+
+def test_robot_scenarios_beside_the_chapters_do_not_change_its_verdicts():
+    """Issue #11: the default bench runs robot scenarios beside the chapter's; the chapter's
+    claims are judged on the chapter's arm (``robot`` = iiwa-dh) only."""
+    rows, cells = matrix(good=True)
+    for lab in LABELS:  # a panda run that breaks bounds and never settles its estimates
+        rows.append({"scenario": "panda-circle", "robot": "panda", "solver": lab, "profile": "default",
+                     "pos_rmse_m": 1e-3, "settle_time_s": 9.0, "peak_qdot_norm": 3.0, "violation_steps": 99,
+                     "max_angle_violation_rad": 0.5, "max_velocity_violation_rad_s": 0.5,
+                     "lengths_err_final_m": 0.1})
+        cells[("panda-circle", lab)] = {
+            "label": lab, "solver": lab, "is_qp_solver": lab == "reference",
+            "scenario_info": {"name": "panda-circle", "robot": "panda", "stiffness": 5000.0, "damping": 20.0},
+            "stats": {"estimates": _estimates(kp_range=400.0, a_range=0.05)}}
+    v = {c.says: f.verdict for c, f in claims.evaluate(rows, cells)}
+    assert set(v.values()) == {claims.SUPPORTED}, v
+    # the same runs on the chapter's arm count
+    ev = claims.chapter_evidence(rows, {**cells, ("panda-circle", "rnn"): dict(
+        cells[("panda-circle", "rnn")], scenario_info={"name": "panda-circle", "stiffness": 5000.0,
+                                                       "damping": 20.0})})
+    assert ("panda-circle", "rnn") in ev.cells and ("panda-circle", "pjmi") not in ev.cells

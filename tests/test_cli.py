@@ -14,14 +14,15 @@ import pytest
 
 from forceqp import metrics
 from forceqp.cli import main
-from forceqp.scenario import shipped_scenarios
-from forceqp.trace import COLUMNS
+from forceqp.scenario import load_scenario, shipped_scenarios
+from forceqp.trace import COLUMNS, columns
 
 SHIPPED = list(shipped_scenarios())
 #: summary.csv's columns, copied literally from the bench issue (#4, "summary.csv — exact columns"),
-#: not from the code's own constant.
+#: not from the code's own constant; `robot` right after `scenario` was added by issue #11
+#: ("the summary gains a `robot` column right after `scenario`").
 ISSUE_SUMMARY_COLUMNS = (
-    "scenario, solver, profile, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, ori_rmse_rad, "
+    "scenario, robot, solver, profile, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, ori_rmse_rad, "
     "force_rmse_n, force_err_max_n, settle_time_s, max_angle_violation_rad, max_velocity_violation_rad_s, "
     "violation_steps, infeasible_steps, fallback_steps, failures, eq_residual_median, eq_residual_max, "
     "sol_err_median, sol_err_max, obj_gap_median, solve_us_median, solve_us_p99, solve_us_max, setup_us, "
@@ -51,9 +52,9 @@ def _check_summary_file(path: Path, nrows: int) -> pd.DataFrame:
     return df
 
 
-def _check_against_trace(row: pd.Series, trace: pd.DataFrame) -> None:
-    """A few summary values recomputed with numpy straight from the trace's columns."""
-    omega = trace[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+def _check_against_trace(row: pd.Series, trace: pd.DataFrame, n: int = 7) -> None:
+    """A few summary values recomputed with numpy straight from the trace's columns (n joints)."""
+    omega = trace[[f"dtheta_{i}" for i in range(1, n + 1)]].to_numpy()
     status = trace["status"].astype(str).to_numpy()
     expect = {
         "steps": len(trace),
@@ -99,15 +100,18 @@ def test_bench_every_shipped_scenario_with_three_backends(tmp_path, capsys):
     assert set(meta["settings"]) == {"reference", "pjmi", "rnn"}
     assert meta["cores"] >= 1 and meta["command"].startswith("forceqp bench")
     for sc in SHIPPED:
+        rb = load_scenario(sc).robot
+        # the robot column (issue #11): the model name of every shipped scenario's [robot] table
+        assert set(df.loc[df["scenario"] == sc, "robot"]) == {rb.model}
         for solver in ("reference", "pjmi", "rnn"):
             cdir = out / sc / solver
             with open(cdir / "trace.csv", encoding="utf-8") as fh:
-                assert fh.readline().rstrip("\n") == ",".join(COLUMNS)
+                assert fh.readline().rstrip("\n") == ",".join(columns(rb.n, len(rb.lengths)))
             trace = pd.read_csv(cdir / "trace.csv")
             assert len(trace) == 300
             _check_summary_file(cdir / "summary.csv", 1)
             row = df[(df["scenario"] == sc) & (df["solver"] == solver)].iloc[0]
-            _check_against_trace(row, trace)
+            _check_against_trace(row, trace, rb.n)
         assert _is_png(out / "figures" / f"{sc}.png")
     assert _is_png(out / "figures" / "comparison.png")
     readme = (out / "README.md").read_text()
@@ -231,3 +235,81 @@ def test_exit_status_of_the_module_entry_point(tmp_path):
     assert res.returncode == 0 and "reference" in res.stdout and "osqp" in res.stdout
     res = subprocess.run([sys.executable, "-m", "forceqp", "scenarios"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and all(s in res.stdout for s in SHIPPED)
+
+
+# -- any arm (issue #11) -----------------------------------------------------------------------
+
+
+def test_robots_lists_the_shipped_robots(capsys):
+    assert main(["robots"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    table = {ln.split()[0]: ln.split()[1:3] for ln in lines[1:]}
+    # name, DOF, end-effector frame: literally from issue #11 (iiwa14, panda, ur5e with 6 DOF) and
+    # the chapter's arm; each shipped URDF holds the frame listed
+    assert table["iiwa-dh"][0] == "7" and table["iiwa14"][0] == "7" and table["panda"][0] == "7"
+    assert table["ur5e"][0] == "6"
+    import pinocchio as pin
+
+    from forceqp.robots.registry import ROBOTS
+
+    for name in ("iiwa14", "panda", "ur5e"):
+        assert pin.buildModelFromUrdf(str(ROBOTS[name].path)).existFrame(table[name][1]), name
+    assert all(ln.rstrip() != ln.split()[0] for ln in lines[1:])  # a source on every line
+
+
+def _erd_ur5() -> str:
+    from importlib import metadata
+
+    return str(metadata.distribution("example-robot-data").locate_file(
+        "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"))
+
+
+def test_run_a_third_party_urdf_named_by_absolute_path_with_figures(tmp_path):
+    """`forceqp run my.toml` with example-robot-data's UR5 (a URDF nobody here wrote)."""
+    import xml.etree.ElementTree as ET
+
+    urdf = _erd_ur5()
+    toml = tmp_path / "my.toml"
+    toml.write_text(f'''
+name = "my-ur5"
+duration = 13.0
+dt = 0.001
+task = "pose"
+[robot]
+model = "urdf"
+urdf = "{urdf}"
+end_effector = "tool0"
+theta0 = [0.0, -1.9, 1.9, -1.5707963267948966, -1.5707963267948966, 0.0]
+[surface]
+point = [0.3495019340830111, 0.10915, 0.39303653726715116]
+normal = [0.0, 0.0, 1.0]
+stiffness = 5000.0
+damping = 20.0
+[path]
+type = "circle"
+center = [0.2495019340830111, 0.10915, 0.39303653726715116]
+radius = 0.1
+omega = 0.5
+u = [1.0, 0.0, 0.0]
+v = [0.0, 1.0, 0.0]
+[force]
+type = "constant"
+value = 20.0
+''', encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["run", str(toml), "--solver", "reference", "--duration", "0.4", "--replay", "--out", str(out)]) == 0
+    df = _check_summary_file(out / "summary.csv", 1)
+    assert df.loc[0, "robot"] == ET.parse(urdf).getroot().get("name")  # the URDF's own robot name
+    trace = pd.read_csv(out / "trace.csv")
+    assert "theta_6" in trace.columns and "theta_7" not in trace.columns
+    _check_against_trace(df.iloc[0], trace, 6)
+    assert _is_png(out / "figures" / "my-ur5.png") and (out / "replay.html").is_file()
+
+
+@pytest.mark.parametrize("scenario", ["panda-circle", "ur5e-circle"])
+def test_run_a_shipped_robot_scenario_with_figures(tmp_path, scenario):
+    out = tmp_path / scenario
+    assert main(["run", scenario, "--solver", "rnn", "--duration", "0.4", "--out", str(out)]) == 0
+    df = _check_summary_file(out / "summary.csv", 1)
+    assert df.loc[0, "robot"] == scenario.split("-")[0]
+    assert _is_png(out / "figures" / f"{scenario}.png")

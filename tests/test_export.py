@@ -139,3 +139,22 @@ def test_cli_unwritable(tmp_path, capsys):
     assert main(["export", "circle", "--duration", "0.05", "--out", str(blocker / "c.npz")]) == 2
     err = capsys.readouterr().err
     assert "cannot" in err and str(blocker) in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("solver", ["reference", "osqp"])
+def test_six_joint_arm_exports_square_problems(solver):
+    """Issue #11: the ur5e's problems are 6 × 6 (n = 6 joints, m = 6 rows), solved (DAQP,
+    independently of the reference) to the recorded x where the reference found the optimum."""
+    d = record_problems("ur5e-circle", duration=0.3, solver=solver)
+    K = d["P"].shape[0]
+    assert K == 300
+    assert d["P"].shape == (K, 6, 6) and d["A"].shape == (K, 6, 6) and d["x"].shape == (K, 6)
+    assert d["lb"].shape == d["ub"].shape == (K, 6)
+    if solver != "reference":
+        assert d["omega_loop"].shape == (K, 6)
+    opt = np.nonzero(d["status"] == "optimal")[0]
+    assert opt.size > 0.5 * K
+    for k in opt[:: max(1, opt.size // 20)]:
+        xs = qpsolvers.solve_qp(d["P"][k], d["q"][k], None, None, d["A"][k], d["b"][k], d["lb"][k],
+                                d["ub"][k], solver="daqp")
+        np.testing.assert_allclose(d["x"][k], xs, atol=1e-8)

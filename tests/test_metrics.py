@@ -199,3 +199,74 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatc
     with pytest.raises(fio.OutputError):
         fio.check_writable_target(tmp_path / "afile" / "out")
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+# -- any arm (issue #11): n and n_params from the trace's own columns -------------------------
+
+
+def _arm_trace(n: int, n_params: int, steps: int, seed: int = 3) -> pd.DataFrame:
+    from forceqp.trace import columns
+
+    rng = np.random.default_rng(seed)
+    df = pd.DataFrame(np.zeros((steps, len(columns(n, n_params)))), columns=list(columns(n, n_params)))
+    df["t"] = np.arange(steps) * DT
+    df["status"] = "optimal"
+    for i in range(1, n + 1):
+        df[f"theta_{i}"] = rng.uniform(-1, 1, steps)
+        df[f"dtheta_{i}"] = rng.uniform(-1, 1, steps)
+    return df
+
+
+def test_summary_of_a_six_joint_trace_reads_its_own_columns():
+    n, n_params = 6, 9
+    df = _arm_trace(n, n_params, 50)
+    p_true = np.linspace(0.1, 0.5, n_params)
+    for i in range(n_params):
+        df[f"a_hat_{i + 1}"] = p_true[i] + (0.003 if i == 7 else 0.0)
+    inf = dict(info(T=0.05), robot="ur5e", lengths=list(p_true),
+               theta_min=[-3.0] * n, theta_max=[3.0] * n, dtheta_min=[-3.0] * n, dtheta_max=[3.0] * n)
+    row = metrics.summarize(df, inf, solver="s", profile="default")
+    w = df[[f"dtheta_{i}" for i in range(1, 7)]].to_numpy()
+    assert row["robot"] == "ur5e"
+    assert row["peak_qdot_norm"] == pytest.approx(np.sqrt((w * w).sum(axis=1)).max(), rel=1e-12)
+    assert row["lengths_err_final_m"] == pytest.approx(0.003, rel=1e-9)
+    assert metrics.trace_dims(df) == (6, 9)
+    # a true parameter vector of the wrong size is an error, not a broadcast or a silent number
+    with pytest.raises(ValueError, match="learnable parameters"):
+        metrics.summarize(df, dict(inf, lengths=list(p_true[:4])), solver="s", profile="default")
+
+
+def test_limit_excursions_cover_every_joint_of_a_six_joint_arm():
+    df = _arm_trace(6, 3, 20)
+    df["theta_6"] = 0.0
+    df.loc[5:7, "theta_6"] = 2.5
+    exc = metrics.limit_excursions(df, [-2.0] * 6, [2.0] * 6)
+    assert [e["joint"] for e in exc] == [6] and exc[0]["max_excess"] == pytest.approx(0.5)
+
+
+def test_regressor_error_on_a_urdf_arm_matches_finite_differences_of_the_tool_position():
+    """‖Y(θ_k, ω_{k−1})(p̂_k − p)‖² against d/dh [x(θ + hω, p̂) − x(θ + hω, p)] (central
+    differences of the robot model's position: an oracle that never touches the regressor)."""
+    from forceqp.loop.assemble import params_estimate, robot_model, true_params
+    from forceqp.scenario import load_scenario
+
+    sc = load_scenario("ur5e-circle")
+    robot = robot_model(sc)
+    p, p_hat = true_params(sc), params_estimate(sc)
+    df = _arm_trace(robot.n, robot.n_params, 6)
+    for i in range(robot.n_params):
+        df[f"a_hat_{i + 1}"] = p_hat[i]
+    e = metrics.regressor_error(df, p, robot)
+    theta = df[[f"theta_{i}" for i in range(1, robot.n + 1)]].to_numpy()
+    omega = df[[f"dtheta_{i}" for i in range(1, robot.n + 1)]].to_numpy()
+    h = 1e-6
+    assert e[0] == 0.0
+    for k in range(1, len(df)):
+        def gap(s):
+            return robot.pose(theta[k] + s * omega[k - 1], p_hat).position - robot.pose(theta[k] + s * omega[k - 1], p).position
+        d = (gap(h) - gap(-h)) / (2 * h)
+        assert e[k] == pytest.approx(float(d @ d), rel=1e-5)
+    assert np.all(e[1:] > 1e-8)
+    # the D-H default on a URDF trace is refused with the counts, never a broadcast error
+    with pytest.raises(ValueError, match="6 joints"):
+        metrics.regressor_error(df, p)

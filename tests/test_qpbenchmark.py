@@ -111,3 +111,17 @@ def test_a_bad_sample_variable_is_a_clear_error(monkeypatch):
     monkeypatch.setenv("FORCEQP_QPB_SCENARIOS", "nowhere")
     with pytest.raises(SystemExit, match="unknown scenario"):
         _module().ForceqpSteps()
+
+
+def test_the_six_joint_arm_joins_the_set_with_its_own_size(monkeypatch):
+    """Issue #11: the ur5e's recorded steps are 6-variable problems (export's n is the arm's)."""
+    monkeypatch.setenv("FORCEQP_QPB_SCENARIOS", "ur5e-circle")
+    monkeypatch.setenv("FORCEQP_QPB_SECONDS", "0.3")
+    monkeypatch.setenv("FORCEQP_QPB_PROBLEMS", "6")
+    ts = _module().ForceqpSteps()
+    probs = list(ts)
+    assert len(probs) == 6 and all(NAME.match(p.name)["scenario"] == "ur5e-circle" for p in probs)
+    for p in probs:
+        assert p.P.shape == (6, 6) and p.A.shape == (6, 6) and p.lb.shape == (6,)
+        np.testing.assert_array_equal(p.P, 2 * np.eye(6))
+    assert "ur5e-circle" in ts.description

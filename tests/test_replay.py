@@ -199,3 +199,50 @@ def test_page_loads_without_errors_and_shows_the_arm(page, tmp_path):
     cyan = (g - r > 60) & (b - g < 35) & (b > 150) & (g > 150)
     assert orange.sum() > 2000, f"{orange.sum()} orange pixels: no arm in the 3-D view"
     assert cyan.sum() > 30, f"{cyan.sum()} cyan pixels: no force arrow"
+
+
+# -- URDF arms (issue #11) -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["iiwa14-circle", "panda-circle", "ur5e-circle"])
+def test_urdf_arm_is_drawn_with_its_base_pose_tool_offset_and_parameters(name):
+    """The drawing model follows the robot model's x(θ, p) for a moved and turned base, the
+    scenario's tool offset and parameters off by a centimetre (the robot model's own kernel is
+    the oracle; the drawing is Pinocchio's forward kinematics of an edited copy)."""
+    import dataclasses
+
+    from forceqp.loop.assemble import params_estimate
+    from forceqp.robots.urdf import rpy_matrix
+
+    sc = load_scenario(name)
+    base_p, base_rpy = np.array([0.3, -0.2, 0.1]), np.array([0.2, -0.1, 0.7])
+    sc = dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, base_position=base_p, base_rpy=base_rpy))
+    robot = robot_model(sc)
+    p_hat = params_estimate(sc)
+    assert np.abs(p_hat - true_params(sc)).max() > 5e-3
+    rng = np.random.default_rng(4)
+    thetas = sc.robot.theta0 + rng.uniform(-0.5, 0.5, (5, robot.n))
+    pts, links = arm_points(robot, p_hat, thetas, rpy_matrix(base_rpy), base_p)
+    for k in range(len(thetas)):
+        robot.update(thetas[k])
+        np.testing.assert_allclose(pts[k, -1], robot.position_at(p_hat), atol=1e-12)
+    # the first joint hangs from the moved base: its origin is b + R_b t̂_1 at every θ, t̂_1 the
+    # URDF's placement with the estimated components (those expressed in the root frame, 0)
+    ch = robot.chain
+    t1 = np.array(robot.model.jointPlacements[1].translation)
+    for k in np.nonzero((ch.param_frame == 0) & (ch.param_comp >= 0))[0]:
+        t1[ch.param_comp[k]] = p_hat[k]
+    np.testing.assert_allclose(pts[:, 1], np.broadcast_to(base_p + rpy_matrix(base_rpy) @ t1, (5, 3)), atol=1e-12)
+    assert pts.shape[1] == robot.n + 2 and links[-1] == (robot.n, robot.n + 1)
+
+
+def test_urdf_run_replays_end_to_end(tmp_path):
+    out = tmp_path / "ur5e"
+    assert cli.main(["run", "ur5e-circle", "--solver", "reference", "--duration", "0.3", "--no-figures",
+                     "--replay", "--out", str(out)]) == 0
+    html = (out / "replay.html").read_text(encoding="utf-8")
+    assert '"robot": "ur5e' in html or "ur5e" in html
+    import pandas as pd
+
+    data = scene_data(pd.read_csv(out / "trace.csv"), load_scenario("ur5e-circle"))
+    assert data["points"] == 8  # base, 6 joints, tool

@@ -216,3 +216,37 @@ def test_a_task_that_raises_or_kills_its_worker_becomes_an_error_row(tmp_path):
     assert rob.set_index("solver").loc["reference", "errors"] == 1
     assert rob.set_index("solver").loc["osqp", "errors"] == 1
     assert res.ran == 8
+
+
+# --------------------------------------------------------------------------------------
+# any arm (issue #11)
+
+
+def test_a_urdf_arm_is_sampled_by_relative_spread_with_its_own_joint_count():
+    sc = load_scenario("ur5e-circle")
+    p0, n, n_params = sc.robot.lengths, sc.robot.n, len(sc.robot.lengths)
+    assert n == 6 and n_params > 4
+    samples = sweep.draw_samples(sc, 40, seed=2)
+    rel = np.array([np.asarray(s.lengths) / p0 - 1.0 for s in samples])
+    # p_i⁰(1 + U[−0.08, 0.08]): every component keeps its URDF sign, spread fills the band
+    assert np.all(np.abs(rel) <= 0.08) and np.abs(rel).max() > 0.07
+    assert all(len(s.theta0) == 6 for s in samples)
+    d = np.array([np.asarray(s.theta0) - sc.robot.theta0 for s in samples])
+    assert np.all(np.abs(d) <= 0.1 + 1e-15) and np.abs(d).max() > 0.09
+    # the chapter's arm keeps its ±3 cm absolute spread on 4 lengths
+    ch = load_scenario("circle")
+    a = np.array([np.asarray(s.lengths) - ch.robot.lengths for s in sweep.draw_samples(ch, 40, seed=2)])
+    assert a.shape == (40, 4) and np.all(np.abs(a) <= 0.03) and np.abs(a).max() > 0.028
+
+
+def test_sweep_on_a_six_joint_arm_writes_its_columns(tmp_path):
+    sc = load_scenario("ur5e-circle")
+    n_params = len(sc.robot.lengths)
+    res = sweep.run_sweep("ur5e-circle", 1, ["reference"], tmp_path, duration=0.05, seed=0, jobs=1)
+    cols = list(read(tmp_path).columns)
+    assert "theta0_6" in cols and "theta0_7" not in cols
+    assert f"length_{n_params}_true" in cols and f"length_{n_params + 1}_true" not in cols
+    row = res.sweep.iloc[0]
+    assert row["error"] == "" and row["robot"] == "ur5e" and row["steps"] == 50
+    smp = sweep.draw_samples(sc, 1, seed=0)[0]
+    assert [row[f"theta0_{j}"] for j in range(1, 7)] == pytest.approx(list(smp.theta0), rel=1e-15)

@@ -126,8 +126,8 @@ class ForceqpSteps(qpbenchmark.TestSet):
     def description(self) -> str:
         return (
             "Per-step QPs of forceqp's closed loop (adaptive admittance force control, "
-            "eq. 3.10): min ||w||^2 s.t. J w = xdot_r, lb <= w <= ub, n = 7 joint velocities, "
-            "m = 6 or 3 equality rows, dense, recorded with forceqp's reference solver in the "
+            "eq. 3.10): min ||w||^2 s.t. J w = xdot_r, lb <= w <= ub, n joint velocities "
+            "(7 on the iiwa and the Panda, 6 on the UR5e), m = 6 or 3 equality rows, dense, recorded with forceqp's reference solver in the "
             f"loop. Scenarios: {', '.join(self.scenarios)}. {self.sample_note}"
         )
 

@@ -5,8 +5,8 @@ omega_applied, fallback)``, called after the timed part of each step, so it neve
 ``step_us``). At every step it solves the same step problem (3.10) — the same
 ``qpsolvers.Problem`` object, before the loop rewrites it — with its own
 ``make("reference", profile="high")`` instance (separate warm-start state from any backend in
-the loop) and records, with ω = the backend's own output ``solution.x[:7]`` (not the applied
-fallback):
+the loop) and records, with ω = the backend's own output ``solution.x[:n]`` (n = the arm's joint
+count, the size of the applied ω; not the applied fallback):
 
     sol_err = ‖ω − ω*‖∞,                       obj_gap = (ωᵀω − ω*ᵀω*) / max(1, ω*ᵀω*),
 
@@ -16,7 +16,7 @@ misses the box, an infeasible step) ω* is the lexicographic least-squares compr
 A non-finite ω gives sol_err = obj_gap = +inf.
 
 obj_gap uses the objective of (3.10), ωᵀω (= ½xᵀPx with P = 2I); for the relaxed variant the
-comparison is still on the joint velocities x[:7] only.
+comparison is still on the joint velocities x[:n] only.
 """
 
 from __future__ import annotations
@@ -27,8 +27,6 @@ from typing import Any
 import numpy as np
 
 from .solvers.base import StepSolution, Status
-
-N_JOINTS = 7
 
 
 class AccuracyObserver:
@@ -62,8 +60,9 @@ class AccuracyObserver:
             ok = ref.status is self._optimal
             if not ok:
                 ref = self._lsq(problem)
-            ws = ref.x[:N_JOINTS]
-            w = solution.x[:N_JOINTS]
+            n = omega_applied.shape[0]  # the arm's joints (a relaxed problem adds slacks)
+            ws = ref.x[:n]
+            w = solution.x[:n]
             if np.isfinite(w).all() and np.isfinite(ws).all():
                 nn = float(ws @ ws)
                 self.sol_err[k] = float(np.abs(w - ws).max())

@@ -9,7 +9,7 @@ simulates (:func:`simulate_cell`); this process writes each cell's folder
 ``DIR/<scenario>/<solver>/`` (``<solver>@<profile>`` for a profile other than ``default``;
 characters other than ``[A-Za-z0-9-_.@]`` become ``_``), in this order, each file atomically:
 
-    trace.csv     the trace, exactly :data:`forceqp.trace.COLUMNS`
+    trace.csv     the trace, exactly :func:`forceqp.trace.columns` (n, n_params) of the arm
     derived.csv   per step: t, pos_err_t_m (tangential error), sol_err, obj_gap, ya_err2
                   (‖Yâ − ẋ‖², :func:`forceqp.metrics.regressor_error`), omega_sq (‖ω‖²)
     cell.json     the cell's record in the :class:`~forceqp.runner.Store`: key, fingerprint,
@@ -119,14 +119,15 @@ def _claim_stats(trace: Any, info: Mapping[str, Any], e_t: np.ndarray) -> dict[s
     drift = {}
     if t.size:
         k0 = int(0.8 * t.size)
-        for c in ("kp_hat", "kd_hat", "a_hat_1", "a_hat_2", "a_hat_3", "a_hat_4"):
+        for c in ("kp_hat", "kd_hat", *metrics.joint_columns(trace, "a_hat_")):
             v = np.asarray(trace[c], float)
             tail = v[k0:]
             drift[c] = {"initial": float(v[0]), "final": float(v[-1]),
                         "tail_range": float(np.nanmax(tail) - np.nanmin(tail)) if tail.size else math.nan,
                         "tail_from_t": float(t[k0])}
     out["estimates"] = drift
-    qn = np.linalg.norm(np.column_stack([np.asarray(trace[f"dtheta_{i}"], float) for i in range(1, 8)]), axis=1)
+    qn = np.linalg.norm(np.column_stack([np.asarray(trace[c], float)
+                                         for c in metrics.joint_columns(trace, "dtheta_")]), axis=1)
     out["peak_qdot_t"] = float(t[int(np.nanargmax(qn))]) if t.size and np.isfinite(qn).any() else math.nan
     out["diverged"] = bool(getattr(trace, "attrs", {}).get("diverged", False))
     return out
@@ -138,6 +139,7 @@ def simulate_cell(cell: Cell) -> dict[str, Any]:
     from .accuracy import AccuracyObserver
     from .scenario import load_scenario
     from .loop import Simulation
+    from .loop.assemble import robot_model
 
     t_start = time.perf_counter()
     sc = load_scenario(cell.scenario).with_overrides(duration=cell.duration, dt=cell.dt)
@@ -148,13 +150,13 @@ def simulate_cell(cell: Cell) -> dict[str, Any]:
     info = metrics.scenario_info(sc)
     n = len(trace)
     e_t = metrics.tangential_error(trace, info["normal"])
-    omega = trace[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    omega = trace[metrics.joint_columns(trace, "dtheta_")].to_numpy()
     derived = {
         "t": trace["t"].to_numpy(),
         "pos_err_t_m": e_t,
         "sol_err": acc.sol_err[:n],
         "obj_gap": acc.obj_gap[:n],
-        "ya_err2": metrics.regressor_error(trace, info["lengths"]),
+        "ya_err2": metrics.regressor_error(trace, info["lengths"], robot_model(sc)),
         "omega_sq": np.einsum("ij,ij->i", omega, omega),
     }
     row = metrics.summarize(trace, info, solver=cell.solver, profile=cell.profile,

@@ -229,7 +229,7 @@ def _estimates(c: Claim, ev: Evidence) -> Finding:
     for s, lab, m in adaptive:
         est, info = m["stats"]["estimates"], m["scenario_info"]
         kp, kd = est["kp_hat"], est["kd_hat"]
-        a_rng = max(_f(est[f"a_hat_{i}"]["tail_range"]) for i in range(1, 5))
+        a_rng = max((_f(v["tail_range"]) for k, v in est.items() if k.startswith("a_hat_")), default=math.nan)
         ok = (_f(kp["tail_range"]) <= th["k_rel"] * abs(_f(kp["final"]))
               and _f(kd["tail_range"]) <= th["k_rel"] * abs(_f(kd["final"])) and a_rng <= th["a_m"])
         oks.append(ok)
@@ -269,8 +269,24 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
+CHAPTER_ROBOT = "iiwa-dh"
+
+
+def chapter_evidence(rows: Sequence[Mapping[str, Any]],
+                     cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> Evidence:
+    """The evidence on the chapter's arm only: rows whose ``robot`` and cells whose
+    ``scenario_info["robot"]`` is ``iiwa-dh`` (a record without the field counts as the
+    chapter's: it predates other arms). The robot scenarios beside the chapter's are not the
+    chapter's claims."""
+    keep_rows = [r for r in rows if str(r.get("robot", CHAPTER_ROBOT)) == CHAPTER_ROBOT]
+    keep_cells = {k: m for k, m in cells.items()
+                  if str(m.get("scenario_info", {}).get("robot", CHAPTER_ROBOT)) == CHAPTER_ROBOT}
+    return Evidence(keep_rows, keep_cells)
+
+
 def evaluate(rows: Sequence[Mapping[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]],
              claims: Sequence[Claim] = CLAIMS) -> list[tuple[Claim, Finding]]:
-    """Every claim with its finding on this evidence."""
-    ev = Evidence(rows, cells)
+    """Every claim with its finding on this evidence (the chapter's arm only,
+    :func:`chapter_evidence`)."""
+    ev = chapter_evidence(rows, cells)
     return [(c, c.evaluate(ev)) for c in claims]

@@ -2,6 +2,7 @@
 
     forceqp solvers                      installed backends with versions
     forceqp scenarios                    shipped scenarios with their descriptions
+    forceqp robots                       shipped robots: name, DOF, end-effector frame, source
     forceqp run SCENARIO --solver NAME [--profile default|high] [--duration S] [--dt S]
                 [--set key=value ...] [--relaxed] [--no-figures] --out DIR
     forceqp bench [--scenarios ...] [--solvers ...] [--profile ...] [--duration S] [--out DIR]
@@ -136,6 +137,19 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robots(args: argparse.Namespace) -> int:
+    """List the shipped robots (:func:`forceqp.robots.registry.shipped`): name, DOF, default
+    end-effector frame, source."""
+    from .robots.registry import shipped
+
+    rows = [(r.name, str(r.dof), r.end_effector or "-", r.source) for r in shipped()]
+    head = ("name", "DOF", "end effector", "source")
+    w = [max(len(x[i]) for x in (head, *rows)) for i in range(3)]
+    for r in (head, *rows):
+        print(f"{r[0]:<{w[0]}}  {r[1]:>{w[1]}}  {r[2]:<{w[2]}}  {r[3]}")
+    return 0
+
+
 def _command_line(argv: Sequence[str]) -> str:
     return shlex.join([PROG, *argv])
 
@@ -256,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scenarios", help="shipped scenarios with their descriptions")
     p.set_defaults(func=cmd_scenarios)
 
+    p = sub.add_parser("robots", help="shipped robots: name, DOF, end-effector frame, source")
+    p.set_defaults(func=cmd_robots)
+
     p = sub.add_parser("run", help="one closed-loop run: trace.csv, summary.csv, meta.json, figures")
     p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
     p.add_argument("--solver", required=True, metavar="NAME", help="backend (see `forceqp solvers`)")
@@ -274,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="the matrix scenarios x backends -> summary.csv, traces, figures")
     p.add_argument("--scenarios", nargs="+", default=None, metavar="SCENARIO",
-                   help="scenarios (default: the five shipped ones)")
+                   help="scenarios (default: every shipped one: the chapter's five and the robot scenarios)")
     p.add_argument("--solvers", nargs="+", default=None, metavar="NAME",
                    help="backends (default: rnn osqp proxqp clarabel pjmi reference)")
     p.add_argument("--profile", nargs="+", default=["default"], choices=PROFILES,

@@ -9,11 +9,12 @@ Every step k is the problem of eq. (3.10) in qpsolvers' form (see :mod:`forceqp.
 
     min_x ½ xᵀ P_k x + q_kᵀ x   s.t.   A_k x = b_k,   lb_k ≤ x ≤ ub_k
 
-with P_k = 2 I (½ xᵀ P x = ωᵀω), q_k = 0, A_k = J(θ_k, â_k) (m × 7; m = 6 for the "pose" task,
+with P_k = 2 I (½ xᵀ P x = ωᵀω), q_k = 0, A_k = J(θ_k, p̂_k) (m × n, n the arm's joint count; m = 6 for the "pose" task,
 3 for "position"), b_k = ẋ̂_r,k (the admittance reference (3.9)) and the escape-velocity box
 lb_k, ub_k (finite). There are no inequality rows (qpsolvers' G, h are None).
 
-File format (``format_version`` 1), K = number of recorded steps, n = 7, m = rows:
+File format (``format_version`` 1), K = number of recorded steps, n = the arm's joint count (7 for the
+chapter's iiwa, 6 for the ur5e), m = rows:
 
 =================  ===============  ==========================================================
 array              shape, dtype     meaning
@@ -83,7 +84,7 @@ def record_problems(scenario: Any, duration: float | None = None, solver: str = 
 
     sc = load_scenario(scenario).with_overrides(duration=duration, dt=dt)
     sim = Simulation(sc, solver, profile=profile)
-    steps, n, m = sc.steps, 7, sc.rows
+    steps, n, m = sc.steps, int(sim.controller.n), sc.rows
     P = np.empty((steps, n, n))
     q = np.empty((steps, n))
     A = np.empty((steps, m, n))

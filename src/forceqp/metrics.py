@@ -31,14 +31,21 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
 * solve_us_* from the backend's own solve time; step_us_median over the whole control step
   (accuracy checks excluded); deadline_misses = steps with step_us > ``CRITERIA.deadline_us``;
 * peak_qdot_norm = max_k ‖ω_k‖₂; kp_hat_final, kd_hat_final = the last step's estimates;
-  lengths_err_final_m = ‖â_final − a_true‖∞.
+  lengths_err_final_m = ‖p̂_final − p_true‖∞ over the arm's learnable kinematic parameters
+  (the chapter's four lengths on ``iiwa-dh``; the URDF placement components otherwise).
 
-:func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with :mod:`forceqp.robots`.
+Any arm: the joint count n and the parameter count n_params are read from the trace's own
+columns (``theta_1..theta_n``, ``a_hat_1..a_hat_n_params``, :func:`trace_dims`); ``robot`` is
+the robot model's name (``iiwa-dh``, ``iiwa14``, ``panda``, ``ur5e``, or the URDF's robot name
+for ``model = "urdf"``).
+
+:func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with the scenario's robot model.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -46,7 +53,7 @@ import numpy as np
 from .criteria import CRITERIA
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
-    "scenario", "solver", "profile", "task", "dt", "duration", "steps",
+    "scenario", "robot", "solver", "profile", "task", "dt", "duration", "steps",
     "pos_rmse_m", "pos_err_max_m", "ori_rmse_rad", "force_rmse_n", "force_err_max_n",
     "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
     "violation_steps", "infeasible_steps", "fallback_steps", "failures",
@@ -54,7 +61,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
     "deadline_misses", "peak_qdot_norm", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
 )
-STRING_COLUMNS = ("scenario", "solver", "profile", "task")
+STRING_COLUMNS = ("scenario", "robot", "solver", "profile", "task")
 INT_COLUMNS = ("steps", "violation_steps", "infeasible_steps", "fallback_steps", "failures",
                "deadline_misses")
 #: dtype of every summary column ("str", "int64" or "float64").
@@ -63,9 +70,49 @@ SUMMARY_DTYPES: dict[str, str] = {
     for c in SUMMARY_COLUMNS
 }
 
-_THETA = [f"theta_{i}" for i in range(1, 8)]
-_DTHETA = [f"dtheta_{i}" for i in range(1, 8)]
-_AHAT = [f"a_hat_{i}" for i in range(1, 5)]
+
+
+def _column_names(trace: Any) -> list[str]:
+    cols = getattr(trace, "columns", None)
+    return [str(c) for c in (cols if cols is not None else trace.keys())]
+
+
+def _numbered(trace: Any, prefix: str) -> list[str]:
+    """``prefix1 … prefixN`` present in the trace, N the largest run of consecutive numbers."""
+    have = set(_column_names(trace))
+    pat = re.compile(re.escape(prefix) + r"(\d+)$")
+    nums = {int(m.group(1)) for c in have if (m := pat.match(c))}
+    k = 0
+    while k + 1 in nums:
+        k += 1
+    return [f"{prefix}{i}" for i in range(1, k + 1)]
+
+
+def trace_dims(trace: Any) -> tuple[int, int]:
+    """(n, n_params) of a trace: its ``theta_i`` and ``a_hat_i`` column counts.
+
+    Raises ValueError when the ``dtheta_i`` count differs from the ``theta_i`` count.
+    """
+    n = len(_numbered(trace, "theta_"))
+    if len(_numbered(trace, "dtheta_")) != n:
+        raise ValueError(f"the trace has {n} theta_i columns but {len(_numbered(trace, 'dtheta_'))} dtheta_i")
+    return n, len(_numbered(trace, "a_hat_"))
+
+
+def joint_columns(trace: Any, prefix: str = "theta_") -> list[str]:
+    """The trace's ``theta_1..theta_n`` (or ``dtheta_…``, ``a_hat_…``) column names."""
+    return _numbered(trace, prefix)
+
+
+def robot_name(scenario: Any) -> str:
+    """The summary's ``robot``: the model name (``iiwa-dh``, a shipped robot), or for
+    ``model = "urdf"`` the URDF's robot name."""
+    rb = scenario.robot
+    if rb.model != "urdf":
+        return str(rb.model)
+    from .loop.assemble import robot_model
+
+    return str(robot_model(scenario).name)
 
 
 def scenario_info(scenario: Any) -> dict[str, Any]:
@@ -74,6 +121,10 @@ def scenario_info(scenario: Any) -> dict[str, Any]:
     rb, sf = scenario.robot, scenario.surface
     return {
         "name": scenario.name,
+        "robot": robot_name(scenario),
+        "n": int(rb.n),
+        "n_params": int(len(rb.lengths)),
+        "param_names": [str(v) for v in rb.param_names],
         "source": scenario.source,
         "description": scenario.description,
         "task": scenario.task,
@@ -184,7 +235,10 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
     status = np.asarray(trace["status"]).astype(str)
     angle_v = np.asarray(trace["angle_violation"], float)
     vel_v = np.asarray(trace["velocity_violation"], float)
-    omega = np.column_stack([np.asarray(trace[c], float) for c in _DTHETA]) if steps else np.zeros((0, 7))
+    n, _ = trace_dims(trace)
+    dth = joint_columns(trace, "dtheta_")
+    ahat = joint_columns(trace, "a_hat_")
+    omega = np.column_stack([np.asarray(trace[c], float) for c in dth]) if steps else np.zeros((0, n))
     solve_us = np.asarray(trace["solve_us"], float)
     step_us = np.asarray(trace["step_us"], float)
     eq = np.asarray(trace["eq_residual"], float)
@@ -197,14 +251,19 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
     else:
         sol_err = obj_gap = np.full(steps, np.nan)
     if steps:
-        last = {c: float(np.asarray(trace[c], float)[-1]) for c in ("kp_hat", "kd_hat", *_AHAT)}
-        a_hat = np.array([last[c] for c in _AHAT])
-        lengths_err = float(np.max(np.abs(a_hat - np.asarray(info["lengths"], float))))
+        last = {c: float(np.asarray(trace[c], float)[-1]) for c in ("kp_hat", "kd_hat", *ahat)}
+        a_hat = np.array([last[c] for c in ahat])
+        a_true = np.asarray(info["lengths"], float)
+        if a_hat.shape != a_true.shape:
+            raise ValueError(f"the trace has {a_hat.size} a_hat columns but the scenario's arm has "
+                             f"{a_true.size} learnable parameters")
+        lengths_err = float(np.max(np.abs(a_hat - a_true))) if a_true.size else math.nan
     else:
         last = {"kp_hat": math.nan, "kd_hat": math.nan}
         lengths_err = math.nan
     row: dict[str, Any] = {
         "scenario": str(info["name"]),
+        "robot": str(info.get("robot", "iiwa-dh")),
         "solver": str(solver),
         "profile": str(profile),
         "task": str(info["task"]),
@@ -270,30 +329,39 @@ def read_summary(path: Any):
     return coerce_summary(df)
 
 
-def regressor_error(trace: Any, lengths: Sequence[float]) -> np.ndarray:
+def regressor_error(trace: Any, lengths: Sequence[float], robot: Any = None) -> np.ndarray:
     """‖Y(θ_k, ω_{k−1}) â_k − ẋ_k‖² per step (m²/s²), the quantity of Fig. 3.5g / 3.9g.
 
-    Recomputed with :mod:`forceqp.robots` from the trace's θ_k, ω_{k−1} (ω_{−1} = 0, the
-    loop's convention: the velocity sensed at step k is the one held over the previous
-    period) and â_k (the estimate after step k's update): since ẋ_k = J(θ_k, a) ω_{k−1} =
-    Y(θ_k, ω_{k−1}) a exactly (position linear in the lengths, eq. 3.3),
-    Y â_k − ẋ_k = Y(θ_k, ω_{k−1})(â_k − a). Not a finite difference of x.
-    """
-    from .robots import IiwaKinematics
+    Recomputed with ``robot`` (a :class:`~forceqp.robots.RobotModel`, e.g.
+    :func:`forceqp.loop.assemble.robot_model` of the scenario; default: the chapter's D-H arm)
+    from the trace's θ_k, ω_{k−1} (ω_{−1} = 0, the loop's convention: the velocity sensed at
+    step k is the one held over the previous period) and p̂_k (its ``a_hat_*`` columns, the
+    estimate after step k's update), ``lengths`` being the true parameters p: since
+    ẋ_k = J(θ_k, p) ω_{k−1} = Y(θ_k, ω_{k−1}) p exactly (position linear in p, eq. 3.3),
+    Y p̂_k − ẋ_k = Y(θ_k, ω_{k−1})(p̂_k − p). Not a finite difference of x.
 
-    theta = np.column_stack([np.asarray(trace[c], float) for c in _THETA])
-    omega = np.column_stack([np.asarray(trace[c], float) for c in _DTHETA])
-    a_hat = np.column_stack([np.asarray(trace[c], float) for c in _AHAT])
+    Raises ValueError when the trace's joint or parameter count differs from the robot's.
+    """
+    if robot is None:
+        from .robots import IiwaKinematics
+
+        robot = IiwaKinematics()
+    n, n_params = trace_dims(trace)
     a = np.asarray(lengths, float)
-    kin = IiwaKinematics()
+    if n != robot.n or n_params != robot.n_params or a.size != robot.n_params:
+        raise ValueError(f"trace with {n} joints and {n_params} parameters, {a.size} true parameters, "
+                         f"robot model {robot.name!r} with {robot.n} joints and {robot.n_params} parameters")
+    theta = np.column_stack([np.asarray(trace[c], float) for c in joint_columns(trace, "theta_")])
+    omega = np.column_stack([np.asarray(trace[c], float) for c in joint_columns(trace, "dtheta_")])
+    a_hat = np.column_stack([np.asarray(trace[c], float) for c in joint_columns(trace, "a_hat_")])
     out = np.empty(theta.shape[0])
-    prev = np.zeros(7)
+    prev = np.zeros(n)
     for k in range(theta.shape[0]):
         if not np.isfinite(theta[k]).all():
             out[k:] = np.nan
             break
-        kin.update(theta[k])
-        r = kin.regressor(prev) @ (a_hat[k] - a)
+        robot.update(theta[k])
+        r = robot.regressor(prev) @ (a_hat[k] - a)
         out[k] = float(r @ r)
         prev = omega[k]
     return out
@@ -306,7 +374,7 @@ def limit_excursions(trace: Any, lower: Sequence[float], upper: Sequence[float],
     tol = CRITERIA.bound_tol if tol is None else tol
     t = np.asarray(trace["t"], float)
     out = []
-    for i in range(7):
+    for i in range(len(lower)):
         v = np.asarray(trace[f"{prefix}{i + 1}"], float)
         excess = np.maximum(lower[i] - v, v - upper[i])
         bad = np.nonzero(excess > tol)[0]

@@ -9,6 +9,11 @@ Per scenario, one PNG ``figures/<scenario>.png`` with the chapter's panels (Figs
     (g) â (true lengths dotted)                          (h) ‖Yâ − ẋ‖² (log)
     (i) ‖ω‖² (log), the objective of (3.10)
 
+Any arm: panels (d), (e), (i) draw the trace's n joints (``theta_1..theta_n``) and (g) its
+n_params learnable parameters (``a_hat_*``). On the chapter's ``iiwa-dh`` (g) shows â with the
+true lengths dotted, as in the chapter; on a URDF arm, whose placement components differ by
+orders of magnitude, it shows p̂ − p (0 dotted).
+
 ‖Yâ − ẋ‖² is recomputed from the trace with :mod:`forceqp.robots` (``derived.csv``, see
 :func:`forceqp.metrics.regressor_error`), not a finite difference.
 
@@ -115,11 +120,13 @@ def plot_scenario(cells: Sequence[dict[str, Any]], path: Path) -> Path:
     col = _colors(labels)
     fig, axs = plt.subplots(3, 3, figsize=(16, 12), sharex=True)
     ax = axs.ravel()
-    from .metrics import tangential_error
+    from .metrics import joint_columns, tangential_error
 
     th_min, th_max = np.asarray(info["theta_min"]), np.asarray(info["theta_max"])
     dth_min, dth_max = np.asarray(info["dtheta_min"]), np.asarray(info["dtheta_max"])
     ax_kd = ax[5].twinx()
+    chapter_arm = info.get("robot", "iiwa-dh") == "iiwa-dh"
+    p_true = np.asarray(info["lengths"], float)
     for c in cells:
         tr, dv, lab, cc = c["trace"], c["derived"], c["label"], col[c["label"]]
         t = tr["t"].to_numpy()
@@ -127,18 +134,22 @@ def plot_scenario(cells: Sequence[dict[str, Any]], path: Path) -> Path:
         _line(ax[0], t, _pos(e_t), True, color=cc, lw=1, label=lab)
         _line(ax[1], t, _pos(tr["ori_err_rad"].to_numpy()), True, color=cc, lw=1, label=lab)
         _line(ax[2], t, tr["force_true_n"], color=cc, lw=1, label=lab)
-        for i in range(1, 8):
-            _line(ax[3], t, tr[f"theta_{i}"], color=cc, lw=0.7, label=lab if i == 1 else None)
-            _line(ax[4], t, tr[f"dtheta_{i}"], color=cc, lw=0.7, label=lab if i == 1 else None)
+        th_cols, dth_cols = joint_columns(tr, "theta_"), joint_columns(tr, "dtheta_")
+        for i, (ct, cd) in enumerate(zip(th_cols, dth_cols)):
+            _line(ax[3], t, tr[ct], color=cc, lw=0.7, label=lab if i == 0 else None)
+            _line(ax[4], t, tr[cd], color=cc, lw=0.7, label=lab if i == 0 else None)
         _line(ax[5], t, tr["kp_hat"], color=cc, lw=1, label=lab)
         _line(ax_kd, t, tr["kd_hat"], color=cc, lw=1, ls="--")
-        for i in range(1, 5):
-            _line(ax[6], t, tr[f"a_hat_{i}"], color=cc, lw=1, label=lab if i == 1 else None)
+        for i, ca in enumerate(joint_columns(tr, "a_hat_")):
+            v = tr[ca].to_numpy(float)
+            if not chapter_arm and i < p_true.size:
+                v = v - p_true[i]
+            _line(ax[6], t, v, color=cc, lw=1, label=lab if i == 0 else None)
         if dv is not None:
             _line(ax[7], t, _pos(dv["ya_err2"].to_numpy()), True, color=cc, lw=1, label=lab)
             _line(ax[8], t, _pos(dv["omega_sq"].to_numpy()), True, color=cc, lw=1, label=lab)
         else:
-            w = tr[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+            w = tr[dth_cols].to_numpy()
             _line(ax[8], t, _pos(np.einsum("ij,ij->i", w, w)), True, color=cc, lw=1, label=lab)
     t0 = cells[0]["trace"]["t"].to_numpy()
     _line(ax[2], t0, cells[0]["trace"]["force_d_n"], color="k", ls="--", lw=1.2, label="F_d")
@@ -147,20 +158,26 @@ def plot_scenario(cells: Sequence[dict[str, Any]], path: Path) -> Path:
             a.axhline(v, color="k", ls="--", lw=1)
     ax[5].axhline(info["stiffness"], color="k", ls=":", lw=1)
     ax_kd.axhline(info["damping"], color="gray", ls=":", lw=1)
-    for v in info["lengths"]:
+    for v in (p_true if chapter_arm else [0.0]):
         ax[6].axhline(v, color="k", ls=":", lw=0.8)
+    if chapter_arm:
+        g_title = "(g) â = [D̂1, D̂3, D̂5, D̂7] (m), true dotted"
+    else:
+        g_title = f"(g) p̂ − p, {p_true.size} joint-placement components (m)"
     ax[0].axhline(CRITERIA.settle_band_m, color="gray", ls=":", lw=0.8)
     titles = ["(a) tangential position error ‖P_t(x − x_d)‖ (m)", "(b) orientation error (rad)",
               "(c) contact force F (N), F_d dashed", "(d) joint angles θ (rad), limits dashed",
               "(e) joint velocities ω (rad/s), limits dashed", "(f) K̂p (solid, N/m), K̂d (dashed, right, N·s/m)",
-              "(g) â = [D̂1, D̂3, D̂5, D̂7] (m), true dotted", "(h) ‖Yâ − ẋ‖² (m²/s²)", "(i) ‖ω‖² (rad²/s²)"]
+              g_title, "(h) ‖Yâ − ẋ‖² (m²/s²)", "(i) ‖ω‖² (rad²/s²)"]
     for a, title in zip(ax, titles):
         a.set_title(title, fontsize=10)
         a.grid(True, alpha=0.3)
     for a in axs[-1]:
         a.set_xlabel("t (s)")
     ax[0].legend(fontsize=8, loc="best")
-    fig.suptitle(f"{info['name']}: {info.get('description', '')}", fontsize=11)
+    robot = info.get("robot", "iiwa-dh")
+    fig.suptitle(f"{info['name']} ({robot}, {len(joint_columns(cells[0]['trace'], 'theta_'))} joints): "
+                 f"{info.get('description', '')}", fontsize=11)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)

@@ -15,7 +15,7 @@ from typing import Any, Iterable, Mapping
 
 from . import io as fio
 
-TABLE_COLUMNS = ("scenario", "solver", "profile", "pos_rmse_m", "ori_rmse_rad", "force_rmse_n",
+TABLE_COLUMNS = ("scenario", "robot", "solver", "profile", "pos_rmse_m", "ori_rmse_rad", "force_rmse_n",
                  "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
                  "violation_steps", "failures", "fallback_steps", "sol_err_median", "solve_us_median",
                  "solve_us_p99", "step_us_median", "deadline_misses", "peak_qdot_norm")

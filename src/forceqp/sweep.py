@@ -7,6 +7,13 @@ stiffness k_p, damping k_d and link lengths a. A sweep draws N samples of the un
     a_i ~ a_i⁰ + U[−0.03, 0.03] m (i = 1..4),  θ0_j ~ clip(θ0_j⁰ + U[−0.1, 0.1], θ_min, θ_max),
     σ (force-sensor noise, N) ~ U[0, 1],
 
+on the chapter's ``iiwa-dh`` arm. On a URDF arm (n joints, n_params learnable joint-placement
+components p) the true parameters move by the same *relative* spread instead,
+p_i ~ p_i⁰ (1 + U[−0.08, 0.08]) (:data:`PARAM_REL_DELTA`: ±3 cm on the chapter's 0.36 m mean
+length; multiplicative, so each component keeps its URDF sign and a zero stays zero), and θ0
+has n entries. The sampled columns are :func:`sample_columns` (n, n_params)
+(``length_i_true`` for i = 1..n_params, ``theta0_j`` for j = 1..n).
+
 runs every sample with every listed backend (the controller's initial estimates K̂p(0),
 K̂d(0), â(0) stay the scenario's: only the *truth* moves), and writes
 
@@ -63,16 +70,23 @@ from .scenario import Scenario, load_scenario
 
 STIFFNESS_RANGE = (500.0, 50_000.0)   # N/m, log-uniform
 DAMPING_RANGE = (5.0, 100.0)          # N s/m, uniform
-LENGTH_DELTA = 0.03                   # m, ± around the scenario's true lengths
+LENGTH_DELTA = 0.03                   # m, ± around the scenario's true lengths (iiwa-dh)
+PARAM_REL_DELTA = 0.08                # relative ± on a URDF arm's true parameters
 THETA0_DELTA = 0.1                    # rad, ± per joint, clipped inside the limits
 NOISE_RANGE = (0.0, 1.0)              # N, force-sensor noise σ
 
-SAMPLE_COLUMNS: tuple[str, ...] = (
-    ("stiffness_true", "damping_true")
-    + tuple(f"length_{i}_true" for i in range(1, 5))
-    + tuple(f"theta0_{j}" for j in range(1, 8))
-    + ("noise_std",)
-)
+
+
+def sample_columns(n: int = 7, n_params: int = 4) -> tuple[str, ...]:
+    """The sampled-value columns of sweep.csv for an arm with n joints, n_params parameters."""
+    return (("stiffness_true", "damping_true")
+            + tuple(f"length_{i}_true" for i in range(1, n_params + 1))
+            + tuple(f"theta0_{j}" for j in range(1, n + 1))
+            + ("noise_std",))
+
+
+#: The sampled columns on the chapter's arm (7 joints, 4 lengths).
+SAMPLE_COLUMNS: tuple[str, ...] = sample_columns()
 
 #: Columns that measure time (they differ between runs and executors).
 TIMING_COLUMNS = ("setup_us", "solve_us_median", "solve_us_p99", "solve_us_max",
@@ -87,7 +101,7 @@ class Sample:
     seed: int
     stiffness: float
     damping: float
-    lengths: tuple[float, float, float, float]
+    lengths: tuple[float, ...]
     theta0: tuple[float, ...]
     noise_std: float
 
@@ -128,8 +142,11 @@ def sample_from_seed(scenario: Scenario, index: int, seed: int) -> Sample:
     lo, hi = np.log(STIFFNESS_RANGE[0]), np.log(STIFFNESS_RANGE[1])
     stiffness = float(np.exp(rng.uniform(lo, hi)))
     damping = float(rng.uniform(*DAMPING_RANGE))
-    lengths = rb.lengths + rng.uniform(-LENGTH_DELTA, LENGTH_DELTA, 4)
-    theta0 = np.clip(rb.theta0 + rng.uniform(-THETA0_DELTA, THETA0_DELTA, 7), rb.theta_min, rb.theta_max)
+    if rb.model == "iiwa-dh":
+        lengths = rb.lengths + rng.uniform(-LENGTH_DELTA, LENGTH_DELTA, len(rb.lengths))
+    else:
+        lengths = rb.lengths * (1.0 + rng.uniform(-PARAM_REL_DELTA, PARAM_REL_DELTA, len(rb.lengths)))
+    theta0 = np.clip(rb.theta0 + rng.uniform(-THETA0_DELTA, THETA0_DELTA, rb.n), rb.theta_min, rb.theta_max)
     noise = float(rng.uniform(*NOISE_RANGE))
     return Sample(index=int(index), seed=int(seed), stiffness=stiffness, damping=damping,
                   lengths=tuple(float(v) for v in lengths), theta0=tuple(float(v) for v in theta0),
@@ -229,9 +246,9 @@ def sweep_fingerprint(scenario: Scenario, seed: int, profile: str, accuracy: boo
 # tables
 
 
-def sweep_columns() -> list[str]:
-    """Column order of sweep.csv."""
-    cols = ["sample", "seed", *SAMPLE_COLUMNS]
+def sweep_columns(n: int = 7, n_params: int = 4) -> list[str]:
+    """Column order of sweep.csv for an arm with n joints and n_params parameters."""
+    cols = ["sample", "seed", *sample_columns(n, n_params)]
     for c in metrics.SUMMARY_COLUMNS:
         if c not in cols:
             cols.append(c)
@@ -239,11 +256,12 @@ def sweep_columns() -> list[str]:
     return cols
 
 
-def sweep_table(rows: Iterable[dict[str, Any]]):
-    """The sweep.csv DataFrame: fixed columns, sorted by (sample, solver)."""
+def sweep_table(rows: Iterable[dict[str, Any]], n: int = 7, n_params: int = 4):
+    """The sweep.csv DataFrame: fixed columns (:func:`sweep_columns` (n, n_params)), sorted by
+    (sample, solver)."""
     import pandas as pd
 
-    cols = sweep_columns()
+    cols = sweep_columns(n, n_params)
     df = pd.DataFrame(list(rows))
     for c in cols:
         if c not in df.columns:
@@ -381,7 +399,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     runner.execute(todo, task_fn, jobs=jobs, scheduler=scheduler, progress=progress, on_result=finish,
                    on_error=lambda t, msg: finish(t, error_row(t.spec, msg)))
     progress.close()
-    sweep = sweep_table(rows[t.key] for t in tasks)
+    sweep = sweep_table((rows[t.key] for t in tasks), sc.robot.n, len(sc.robot.lengths))
     rob = robustness_table(sweep)
     atomic_write_text(out / "sweep.csv", sweep.to_csv(index=False))
     atomic_write_text(out / "robustness.csv", rob.to_csv(index=False))
