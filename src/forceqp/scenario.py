@@ -29,6 +29,7 @@ TASKS = ("pose", "position")
 PATH_TYPES = ("points", "circle", "rhodonea")
 FORCE_TYPES = ("constant", "sine")
 ETA_CHOICES = ("measured", "printed")
+PLANT_TYPES = ("kinematic", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,29 @@ class FaultSpec:
 
 
 @dataclass(frozen=True)
+class PlantSpec:
+    """The ``[plant]`` table: which world the controller acts on. See README, ``[plant]``.
+
+    type: "kinematic" (the chapter's idealisation, §3.4) or "mujoco" (the physics plant,
+    :mod:`forceqp.loop.mujoco_plant`). The other keys are the physics plant's: timestep (s, the
+    physics step h; dt must be a whole multiple of it), friction (tool–surface sliding friction
+    μ), tool_radius (m), surface_mass (kg, the sprung surface body), servo_bandwidth (rad/s,
+    critically damped position servos from the diagonal of M(θ0)) or servo_kp / servo_kv (per
+    joint gains, given together), gravity (on/off; compensated on the arm).
+    """
+
+    type: str = "kinematic"
+    timestep: float = 0.0005
+    friction: float = 0.3
+    tool_radius: float = 0.005
+    surface_mass: float = 0.05
+    servo_bandwidth: float = 400.0
+    servo_kp: np.ndarray | None = None
+    servo_kv: np.ndarray | None = None
+    gravity: bool = True
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario. ``source`` is the file it came from (or ``<dict>``)."""
 
@@ -107,6 +131,7 @@ class Scenario:
     force: ForceProfile
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     faults: FaultSpec = field(default_factory=FaultSpec)
+    plant: PlantSpec = field(default_factory=PlantSpec)
     description: str = ""
     settle_time: float = 2.0
     source: str = "<dict>"
@@ -384,6 +409,54 @@ def _parse_faults(top: _Reader) -> FaultSpec:
     return f
 
 
+#: Keys of ``[plant]`` that only the physics plant reads.
+MUJOCO_PLANT_KEYS = ("timestep", "friction", "tool_radius", "surface_mass", "servo_bandwidth",
+                     "servo_kp", "servo_kv", "gravity")
+
+
+def _parse_plant(top: _Reader, dt: float, n_joints: int) -> PlantSpec:
+    """The ``[plant]`` table (defaults: the kinematic plant). A physics-only key with
+    type = "kinematic", a timestep that does not divide dt, servo_bandwidth given with
+    servo_kp/servo_kv, or only one of servo_kp/servo_kv is an error."""
+    r = _table(top, "plant", False)
+    if r is None:
+        return PlantSpec()
+    d = PlantSpec()
+    kind = r.string("type", d.type, PLANT_TYPES)
+    if kind == "kinematic":
+        extra = [k for k in MUJOCO_PLANT_KEYS if r.has(k)]
+        if extra:
+            raise r.err(extra[0], 'applies to the physics plant only (type = "mujoco"), '
+                                  'not to type = "kinematic"')
+        r.finish()
+        return PlantSpec()
+    h = r.number("timestep", d.timestep, positive=True)
+    ratio = dt / h
+    if h > dt or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise r.err("timestep", f"must divide dt = {dt} s into a whole number of steps "
+                                f"(dt / timestep = {ratio:.6g})")
+    if r.has("servo_kp") != r.has("servo_kv"):
+        missing = "servo_kv" if r.has("servo_kp") else "servo_kp"
+        raise r.err(missing, "servo_kp and servo_kv must be given together")
+    kp = kv = None
+    if r.has("servo_kp"):
+        if r.has("servo_bandwidth"):
+            raise r.err("servo_bandwidth", "give either servo_bandwidth or servo_kp/servo_kv")
+        kp = r.vector("servo_kp", n_joints, positive=True)
+        kv = r.vector("servo_kv", n_joints, positive=True)
+    p = PlantSpec(
+        type=kind, timestep=h,
+        friction=r.number("friction", d.friction, nonneg=True),
+        tool_radius=r.number("tool_radius", d.tool_radius, positive=True),
+        surface_mass=r.number("surface_mass", d.surface_mass, positive=True),
+        servo_bandwidth=r.number("servo_bandwidth", d.servo_bandwidth, positive=True),
+        servo_kp=kp, servo_kv=kv,
+        gravity=r.boolean("gravity", d.gravity),
+    )
+    r.finish()
+    return p
+
+
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
     """Validate a parsed scenario document (the TOML's dict) and return a :class:`Scenario`."""
     if not isinstance(data, Mapping):
@@ -428,10 +501,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     force = _parse_force(top)
     controller = _parse_controller(top)
     faults = _parse_faults(top)
+    plant = _parse_plant(top, dt, len(robot.theta0))
     top.finish()
     return Scenario(name=name, duration=duration, dt=dt, task=task, robot=robot, surface=surface,
                     path=path, force=force, controller=controller, faults=faults,
-                    description=description, settle_time=settle_time, source=source)
+                    plant=plant, description=description, settle_time=settle_time, source=source)
 
 
 # --------------------------------------------------------------------------------------

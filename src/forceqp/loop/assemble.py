@@ -21,7 +21,12 @@ def true_params(scenario: Scenario):
 
 
 def make_plant(scenario: Scenario) -> Plant:
-    """The scenario's plant: the true arm (its own model instance), surface and sensor."""
+    """The scenario's plant: the true arm (its own model instance), surface and sensor
+    (``[plant] type = "mujoco"``: the physics plant, :mod:`forceqp.loop.mujoco_plant`)."""
+    if scenario.plant.type == "mujoco":
+        from .mujoco_plant import mujoco_plant_from_scenario
+
+        return mujoco_plant_from_scenario(scenario)
     sf, f = scenario.surface, scenario.faults
     surface = Surface(sf.point, sf.normal, sf.stiffness, sf.damping,
                       contact_loss_time=f.contact_loss_time,

@@ -1,0 +1,89 @@
+"""Closed-loop numbers of the physics plant (issue 12), one row per backend.
+
+    PYTHONPATH=src python benchmarks/mujoco_plant.py [--duration 20] [--scenario circle-mujoco]
+        [--solvers reference,proxqp,osqp,clarabel,rnn,pjmi]
+
+Per run: tangential and force RMSE after the scenario's settle time (true force against F_d),
+the impact peak (max true force in the 0.5 s after the first contact), max |θ̇_k − ω_{k−1}|
+after 0.1 s (measured joint velocity against the command it follows), the first-5-ms overshoot
+of the measured θ̇ (max over joints of |θ̇| / its limit in t ≤ 5 ms), the largest measured-θ̇
+limit excursion after 0.1 s, the largest angle-limit excursion, wall time of the run and the
+median time of one control step plus its physics (sense → control → record → plant.step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from forceqp.loop.simulator import Simulation
+from forceqp.metrics import steady_state_mask, tangential_error
+
+
+def run(scenario: str, solver: str, duration: float | None) -> dict:
+    sim = Simulation(scenario, solver, duration=duration)
+    sc, plant = sim.scenario, sim.plant
+    steps, n = sc.steps, plant.n
+    dq = np.zeros((steps, n))
+    cmd = np.zeros((steps, n))
+    t_step = np.zeros(steps)
+    last = [time.perf_counter_ns()]
+    # the observer runs after the row is recorded and before plant.step: the time between two
+    # observer calls is one control step plus its physics
+    sensed = plant._sensed  # the reading the step used (written in place by sense)
+
+    def observer(k, problem, solution, omega, fallback):
+        now = time.perf_counter_ns()
+        t_step[k] = (now - last[0]) * 1e-3
+        dq[k] = sensed.dtheta
+        cmd[k] = omega
+        last[0] = time.perf_counter_ns()
+
+    t0 = time.perf_counter()
+    last[0] = time.perf_counter_ns()
+    df = sim.run(observer=observer)
+    wall = time.perf_counter() - t0
+    t = df["t"].to_numpy()
+    ss = steady_state_mask(t, sc.segment_starts(), sc.settle_time)
+    e_t = tangential_error(df, sc.surface.normal)
+    f_true = df["force_true_n"].to_numpy()
+    ferr = f_true - df["force_d_n"].to_numpy()
+    touch = np.nonzero(f_true > 0)[0]
+    impact = float(f_true[touch[0]:][t[touch[0]:] <= t[touch[0]] + 0.5].max()) if touch.size else 0.0
+    late = t >= 0.1
+    track = float(np.abs(dq[1:] - cmd[:-1])[late[1:]].max())
+    lim = sim.controller.robot.limits
+    ratio = np.maximum(dq / lim.dtheta_max, dq / lim.dtheta_min)
+    early = t <= 0.005 + 1e-12
+    vel_exc = np.maximum(0.0, np.maximum(dq - lim.dtheta_max, lim.dtheta_min - dq))
+    return {
+        "solver": solver, "diverged": bool(df.attrs["diverged"]),
+        "pos_rmse_mm": 1e3 * float(np.sqrt(np.mean(e_t[ss] ** 2))),
+        "force_rmse_n": float(np.sqrt(np.mean(ferr[ss] ** 2))),
+        "impact_peak_n": impact,
+        "qdot_track_err_max": track,
+        "qdot_over_limit_5ms": float(ratio[early].max()),
+        "qdot_excess_after_0.1s": float(vel_exc[late].max()),
+        "angle_violation_max": float(df["angle_violation"].max()),
+        "fallback_steps": int(df["fallback"].sum()),
+        "wall_s": wall,
+        "step_plus_physics_us_median": float(np.median(t_step[1:])),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scenario", default="circle-mujoco")
+    ap.add_argument("--duration", type=float, default=None)
+    ap.add_argument("--solvers", default="reference,proxqp,osqp,clarabel,rnn,pjmi")
+    a = ap.parse_args()
+    for solver in a.solvers.split(","):
+        row = run(a.scenario, solver, a.duration)
+        print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()),
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()

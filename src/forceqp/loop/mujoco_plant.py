@@ -1,0 +1,322 @@
+"""The physics plant: the controller's joint-velocity command on a simulated arm (MuJoCo).
+
+The world is generated from the robot's Pinocchio model (:mod:`forceqp.loop.mujoco_model`): the
+arm's rigid-body dynamics, a position servo per joint, a tool sphere in frictional contact with
+a sprung surface, and a 6-axis force/torque sensor at the tool.
+
+Command (a real arm's position interface fed with a velocity): over the control period
+[t_k, t_k + dt) split into N = dt/h physics steps of length h, the servo set-point is ramped,
+
+    q_cmd ← q_cmd + h ω_k                      (per physics step; q_cmd(0) = θ0),
+    u = q_cmd + (k_v / k_p) ω_k                 (velocity feed-forward),
+    τ = k_p (u − θ) − k_v θ̇ = k_p (q_cmd − θ) + k_v (ω_k − θ̇),
+
+with gravity compensated by MuJoCo (``gravcomp``). The arm therefore follows ω with a servo lag;
+θ and θ̇ are whatever the dynamics make of it.
+
+Sensing at t_k (one ``mj_forward`` at the current state): θ, θ̇ from the joint encoders; the tool
+position x and rotation R from the tool site; ẋ = J(θ) θ̇ with the site Jacobian of the true
+model (eq. 3.3's J, not the command); the force reading is the sensor's force along the surface
+normal n: MuJoCo's force sensor on the tool site gives the interaction force between the tool body
+and its parent link in the site frame, f_s, which for a massless tool pressed by the surface
+with force F n is f_s = −F R_siteᵀ n (``tests/test_mujoco_plant.py`` checks the sign), so
+
+    F_meas = −n · (R_site f_s)        (the tool is massless: the sensor reads the contact alone),
+then the sensor faults (:class:`~forceqp.contact.ForceSensor`: noise, bias, dropout).
+``force_true`` is the normal component of the tool–surface contact force (``mj_contactForce``).
+
+World faults act physically at the first sensing time ≥ their time: loss of contact moves the
+surface body and its spring's anchor away along −n by the fault's distance (the spring keeps
+its deflection and the surface springs to its new rest); a stiffness jump multiplies the slide
+joint's stiffness.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from ..contact import ForceSensor
+from . import mujoco_model as mm
+from .plant import Plant, Sensed
+
+#: A joint angle beyond this (rad) counts as a runaway state (as the kinematic plant).
+RUNAWAY_RAD = 1.0e3
+
+
+@njit(cache=True)
+def _normal_force(R, f, n):
+    """n · (R f) for a 3×3 R and 3-vectors f, n."""
+    out = 0.0
+    for r in range(3):
+        out += n[r] * (R[r, 0] * f[0] + R[r, 1] * f[1] + R[r, 2] * f[2])
+    return out
+
+
+@njit(cache=True)
+def _gather(qpos, qvel, xpos, xmat, jacp, fsens, normal, theta, dtheta, x, R, xdot):
+    """Copy the encoders and the tool pose into the reading, ẋ = J θ̇ (the site Jacobian's first
+    n columns), and return the sensor's force along n, n · (R f_s)."""
+    n = theta.shape[0]
+    for i in range(n):
+        theta[i] = qpos[i]
+        dtheta[i] = qvel[i]
+    for r in range(3):
+        x[r] = xpos[r]
+        acc = 0.0
+        for i in range(n):
+            acc += jacp[r, i] * qvel[i]
+        xdot[r] = acc
+        for c in range(3):
+            R[r, c] = xmat[r, c]
+    return _normal_force(R, fsens, normal)
+
+
+@njit(cache=True)
+def _ramp_start(omega, ratio, h, ff, inc):
+    """ff = (k_v/k_p) ω and inc = h ω in place; False (nothing written) if ω is not finite."""
+    for i in range(omega.shape[0]):
+        if not np.isfinite(omega[i]):
+            return False
+    for i in range(omega.shape[0]):
+        ff[i] = ratio[i] * omega[i]
+        inc[i] = h * omega[i]
+    return True
+
+
+@njit(cache=True)
+def _ramp(qcmd, ff, inc, ctrl):
+    """One physics step of the servo set-point: ctrl = q_cmd + ff, then q_cmd ← q_cmd + inc."""
+    for i in range(qcmd.shape[0]):
+        ctrl[i] = qcmd[i] + ff[i]
+        qcmd[i] += inc[i]
+
+
+@njit(cache=True)
+def _finite_and_bounded(v, limit):
+    for i in range(v.shape[0]):
+        if not (abs(v[i]) <= limit):  # NaN fails too
+            return False
+    return True
+
+
+class MujocoPlant(Plant):
+    """The arm, the surface and the sensors in MuJoCo (module docstring).
+
+    Args:
+        model: the arm's Pinocchio model with inertias (its joints are the plant's joints).
+        geometry: tool frame, surface, contact, timestep, gains (:class:`PlantGeometry`).
+        sensor: the force sensor's faults (noise, bias, dropout).
+        contact_loss_time, contact_loss_distance, stiffness_jump_time, stiffness_jump_factor:
+            the world-side faults (a time of −1 means never), as in :class:`~forceqp.contact.Surface`.
+    """
+
+    def __init__(self, model: pin.Model, geometry: mm.PlantGeometry, sensor: ForceSensor,
+                 contact_loss_time: float = -1.0, contact_loss_distance: float = 0.05,
+                 stiffness_jump_time: float = -1.0, stiffness_jump_factor: float = 4.0) -> None:
+        self.n = model.nv
+        self.geometry = geometry
+        self.sensor = sensor
+        self.m = mm.build_mujoco_model(model, geometry)
+        self.d = mujoco.MjData(self.m)
+        m, n = self.m, self.n
+        self.h = float(m.opt.timestep)
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, mm.TOOL_SITE)
+        sens = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, mm.FT_FORCE)
+        self._f_adr = int(m.sensor_adr[sens])
+        sj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mm.SURFACE_JOINT)
+        self._sj, self._s_qadr, self._s_vadr = sj, int(m.jnt_qposadr[sj]), int(m.jnt_dofadr[sj])
+        self._s_stiffness = float(m.jnt_stiffness[sj])
+        self._loss = (float(contact_loss_time), float(contact_loss_distance))
+        self._jump = (float(stiffness_jump_time), float(stiffness_jump_factor))
+        self.normal = np.array(geometry.plane_normal, float)
+        self.kp = np.array(geometry.kp, float)
+        self.kv = np.array(geometry.kv, float)
+        self._ratio = self.kv / self.kp
+        # preallocated per-step arrays
+        self._qcmd = np.zeros(n)
+        self._ff = np.zeros(n)
+        self._inc = np.zeros(n)
+        self._jacp = np.zeros((3, m.nv))
+        self._cf = np.zeros(6)
+        self._qpos = self.d.qpos[:n]
+        self._qvel = self.d.qvel[:n]
+        self._ctrl = self.d.ctrl
+        self._sdata = self.d.sensordata[self._f_adr:self._f_adr + 3]
+        self._xpos = self.d.site_xpos[self._site]
+        self._xmat = self.d.site_xmat[self._site].reshape(3, 3)
+        self._sensed = Sensed(n)
+        self._k, self._dt, self._t0 = 0, 0.0, 0.0
+        self._nsub = 1
+        self._loss_done = self._jump_done = False
+        self._badqacc = self.d.warning[mujoco.mjtWarning.mjWARN_BADQACC]  # a live view
+
+    # -- seam ---------------------------------------------------------------------------
+    def reset(self, theta0: np.ndarray, dtheta0: np.ndarray | None = None) -> None:
+        m, d = self.m, self.d
+        mujoco.mj_resetData(m, d)
+        m.qpos_spring[self._s_qadr] = 0.0
+        m.jnt_stiffness[self._sj] = self._s_stiffness
+        self._qpos[:] = theta0
+        self._qvel[:] = 0.0 if dtheta0 is None else dtheta0
+        self._qcmd[:] = theta0
+        self._ctrl[:] = theta0
+        self._k, self._dt, self._t0 = 0, 0.0, 0.0
+        self._loss_done = self._jump_done = False
+        self.sensor.reset()
+        mujoco.mj_forward(m, d)  # all stages at the initial state (step() expects mj_step1's)
+
+    def _time(self) -> float:
+        return self._t0 + self._k * self._dt if self._dt else 0.0
+
+    def step(self, omega: np.ndarray, dt: float) -> bool:
+        if dt != self._dt:
+            nsub = dt / self.h
+            if abs(nsub - round(nsub)) > 1e-9 * max(1.0, nsub) or round(nsub) < 1:
+                raise ValueError(f"dt = {dt} is not a whole multiple of the physics timestep {self.h}")
+            self._t0, self._k, self._dt, self._nsub = self._time(), 0, dt, int(round(nsub))
+        m, d = self.m, self.d
+        qcmd, ff, inc, ctrl = self._qcmd, self._ff, self._inc, self._ctrl
+        if not _ramp_start(omega, self._ratio, self.h, ff, inc):
+            return False
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        for _ in range(self._nsub):
+            # the data holds the position and velocity stages at the current state (mj_step1):
+            # mj_step2 adds the actuation/acceleration stages with this ctrl and integrates,
+            # mj_step1 prepares the next state (same result as mj_step, without recomputing)
+            _ramp(qcmd, ff, inc, ctrl)
+            step2(m, d)
+            step1(m, d)
+        self._k += 1
+        if self._badqacc.number > 0:  # MuJoCo reset the state after a non-finite acceleration
+            return False
+        return _finite_and_bounded(self._qpos, RUNAWAY_RAD)
+
+    def _apply_faults(self, t: float) -> bool:
+        """Apply the world faults due at t; True if one was applied now."""
+        applied = False
+        lt, ld = self._loss
+        if not self._loss_done and 0.0 <= lt <= t:
+            self.m.qpos_spring[self._s_qadr] -= ld
+            self.d.qpos[self._s_qadr] -= ld
+            self._loss_done = applied = True
+        jt, jf = self._jump
+        if not self._jump_done and 0.0 <= jt <= t:
+            self.m.jnt_stiffness[self._sj] = self._s_stiffness * jf
+            self._jump_done = applied = True
+        return applied
+
+    def sense(self) -> Sensed:
+        s, m, d = self._sensed, self.m, self.d
+        t = self._time()
+        s.t = t
+        if not (self._loss_done and self._jump_done) and self._apply_faults(t):
+            mujoco.mj_forward(m, d)  # the state or a spring changed: all stages again
+        else:  # positions and velocities are current (mj_step1): the acceleration stage only
+            mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+        mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
+        fn = _gather(self._qpos, self._qvel, self._xpos, self._xmat, self._jacp, self._sdata,
+                     self.normal, s.theta, s.dtheta, s.x, s.R, s.xdot)
+        s.force_true = self.contact_normal_force() if d.ncon else 0.0
+        s.force = self.sensor.measure(-fn, t)
+        return s
+
+    # -- readings (also for tests) ------------------------------------------------------
+    def contact_normal_force(self) -> float:
+        """Sum of the normal forces of the active contacts (N; the tool–surface pair only)."""
+        total = 0.0
+        for i in range(self.d.ncon):
+            mujoco.mj_contactForce(self.m, self.d, i, self._cf)
+            total += self._cf[0]
+        return total
+
+    def contact_friction_force(self) -> float:
+        """|F_t| of the tool–surface contact (N): the norm of the contact's tangential force."""
+        total = 0.0
+        for i in range(self.d.ncon):
+            mujoco.mj_contactForce(self.m, self.d, i, self._cf)
+            total += math.hypot(self._cf[1], self._cf[2])
+        return total
+
+    def sensor_force_world(self) -> np.ndarray:
+        """The F/T sensor's force in the world frame, R_site f_s (N; a new array)."""
+        return self._xmat @ self._sdata
+
+    def surface_deflection(self) -> float:
+        """How far the surface body sits below its spring's rest position (m, > 0 pressed)."""
+        return float(self.m.qpos_spring[self._s_qadr] - self.d.qpos[self._s_qadr])
+
+    def surface_offset(self) -> float:
+        """n·p of the surface's top face now (m)."""
+        return float(self.normal @ self.geometry.plane_point + self.d.qpos[self._s_qadr])
+
+    @property
+    def q_cmd(self) -> np.ndarray:
+        """The servo's integrated set-point q_cmd (a view)."""
+        return self._qcmd
+
+
+def dynamic_model(scenario) -> tuple[pin.Model, int]:
+    """The true arm of a scenario as a Pinocchio model with inertias, and its tool frame id.
+
+    The chapter's ``iiwa-dh`` arm with its true lengths gets the iiwa 14's link inertias
+    (:mod:`forceqp.loop.iiwa_inertia`).
+    """
+    from .iiwa_inertia import iiwa_dh_dynamic_model
+
+    model = iiwa_dh_dynamic_model(scenario.robot.lengths)
+    return model, model.getFrameId("tool")
+
+
+def mujoco_plant_from_scenario(scenario, model: pin.Model | None = None,
+                               tool_frame: int | None = None) -> MujocoPlant:
+    """The physics plant of a scenario whose ``[plant]`` has type = "mujoco".
+
+    ``model``/``tool_frame``: the true arm (default: :func:`dynamic_model`). A dt that is not a
+    whole multiple of the physics timestep, or a model without inertial parameters, is a
+    :class:`~forceqp.errors.ScenarioError`.
+    """
+    from ..errors import ScenarioError
+
+    ps, sf, f = scenario.plant, scenario.surface, scenario.faults
+    ratio = scenario.dt / ps.timestep
+    if ps.timestep > scenario.dt or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ScenarioError(scenario.source, "plant.timestep",
+                            f"must divide dt = {scenario.dt} s into a whole number of steps")
+    if model is None:
+        model, tool_frame = dynamic_model(scenario)
+    assert tool_frame is not None
+    theta0 = np.asarray(scenario.robot.theta0, float)
+    if model.nv != theta0.shape[0]:
+        raise ScenarioError(scenario.source, "robot.theta0",
+                            f"has {theta0.shape[0]} entries; the physics model has {model.nv} joints")
+    if ps.servo_kp is not None:
+        kp, kv = np.asarray(ps.servo_kp, float), np.asarray(ps.servo_kv, float)
+    else:
+        try:
+            kp, kv = mm.critically_damped_gains(model, theta0, ps.servo_bandwidth)
+        except Exception as exc:  # pragma: no cover - pinocchio failure on a broken model
+            raise ScenarioError(scenario.source, "plant", f"cannot compute servo gains: {exc}") from None
+        if not np.all(kp > 0):
+            raise ScenarioError(scenario.source, "plant.type",
+                                "the robot model has no inertial parameters (zero mass matrix "
+                                "diagonal): the physics plant needs masses and inertias")
+    geo = mm.PlantGeometry(tool_frame=tool_frame, plane_point=np.asarray(sf.point, float),
+                           plane_normal=np.asarray(sf.normal, float), stiffness=sf.stiffness,
+                           damping=sf.damping, friction=ps.friction, tool_radius=ps.tool_radius,
+                           surface_mass=ps.surface_mass, timestep=ps.timestep, gravity=ps.gravity,
+                           theta0=theta0, kp=kp, kv=kv)
+    sensor = ForceSensor(noise_std=f.force_noise_std, bias=f.force_bias,
+                         dropout_start=f.dropout_start, dropout_duration=f.dropout_duration,
+                         seed=f.seed)
+    try:
+        return MujocoPlant(model, geo, sensor, contact_loss_time=f.contact_loss_time,
+                           contact_loss_distance=f.contact_loss_distance,
+                           stiffness_jump_time=f.stiffness_jump_time,
+                           stiffness_jump_factor=f.stiffness_jump_factor)
+    except mm.MujocoModelError as exc:
+        raise ScenarioError(scenario.source, "plant.type", str(exc)) from None
