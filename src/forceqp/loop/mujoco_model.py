@@ -25,8 +25,9 @@ turns it into an ``mujoco.MjSpec`` without going through URDF or meshes:
   arm bodies and on the surface body (MuJoCo's ``gravcomp``), so the plane rests where the
   scenario puts it.
 * the tool–surface contact is one explicit contact pair (condim 3, elliptic cone: sliding
-  friction |F_t| = μ F_n) with the stiffest contact MuJoCo allows at the timestep
-  (time constant 2·timestep, damping ratio 1, impedance 0.99); all other collisions are off.
+  friction |F_t| = μ F_n) with the stiffest normal contact MuJoCo allows at the timestep (time
+  constant 2·timestep, damping ratio 1, MuJoCo's default impedance), friction rows at time
+  constant 4·timestep (:data:`FRICTION_TIMECONST_STEPS`); all other collisions are off.
 * a position servo per arm joint (MuJoCo ``general`` actuator, affine bias):
   τ_i = k_p,i (u_i − θ_i) − k_v,i θ̇_i, with the plant writing u_i = q_cmd,i + (k_v,i/k_p,i) ω_i,
   i.e. τ_i = k_p,i (q_cmd,i − θ_i) + k_v,i (ω_i − θ̇_i).
@@ -58,6 +59,10 @@ SURFACE_HALF = (1.0, 0.01)
 #: light sprung surface makes the contact chatter (lost on 14 % of the control samples).
 
 CONTACT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+#: Time constant of the contact's friction rows, in physics steps (the normal rows: 2, MuJoCo's
+#: minimum). Friction rows as stiff as the normal ones make the sliding contact on the light
+#: sprung surface spike periodically (a one-sample +16 N pulse every 9 ms on circle-mujoco).
+FRICTION_TIMECONST_STEPS = 4.0
 #: A position limit beyond this (rad or m) counts as no limit (Pinocchio's default is ±DBL_MAX).
 NO_LIMIT = 1.0e10
 
@@ -234,6 +239,7 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
     mu = float(geo.friction)
     spec.add_pair(name="tool_surface", geomname1=TOOL_GEOM, geomname2=SURFACE_GEOM, condim=3,
                   friction=[mu, mu, 0.0, 0.0, 0.0], solref=[2.0 * geo.timestep, 1.0],
+                  solreffriction=[FRICTION_TIMECONST_STEPS * geo.timestep, 1.0],
                   solimp=list(CONTACT_SOLIMP), margin=0.0, gap=0.0)
 
     # position servos with affine bias: tau = kp*ctrl - kp*q - kv*qdot
