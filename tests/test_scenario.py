@@ -8,7 +8,7 @@ from forceqp.errors import ScenarioError
 from forceqp.scenario import load_scenario, shipped_scenarios
 
 SHIPPED = {"fixed-point-pjmi": 5.0, "fixed-point-pjmi-neg": 5.0, "fixed-points": 10.0,
-           "circle": 20.0, "rhodonea": 30.0}
+           "circle": 20.0, "rhodonea": 30.0, "circle-mujoco": 20.0}
 
 
 def test_every_shipped_scenario_loads():

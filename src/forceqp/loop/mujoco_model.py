@@ -237,7 +237,8 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
                   pos=[0.0, 0.0, -thick], contype=0, conaffinity=0, mass=0.0,
                   rgba=[0.6, 0.6, 0.7, 1.0])
     mu = float(geo.friction)
-    spec.add_pair(name="tool_surface", geomname1=TOOL_GEOM, geomname2=SURFACE_GEOM, condim=3,
+    spec.add_pair(name="tool_surface", geomname1=TOOL_GEOM, geomname2=SURFACE_GEOM,
+                  condim=3 if mu > 0.0 else 1,  # MuJoCo floors μ at 1e-5: μ = 0 is condim 1
                   friction=[mu, mu, 0.0, 0.0, 0.0], solref=[2.0 * geo.timestep, 1.0],
                   solreffriction=[FRICTION_TIMECONST_STEPS * geo.timestep, 1.0],
                   solimp=list(CONTACT_SOLIMP), margin=0.0, gap=0.0)
