@@ -331,3 +331,18 @@ def test_force_error_with_exact_estimates_is_small():
     late = df["t"].to_numpy() >= 2.0
     err = (df["force_true_n"] - df["force_d_n"]).to_numpy()[late]
     assert np.sqrt(np.mean(err**2)) <= 0.12
+
+
+def test_unstable_physics_is_a_failed_step():
+    """Servo gains far beyond what the timestep integrates: MuJoCo meets a non-finite
+    acceleration and resets its state (θ = 0, finite!); the plant reports the step as failed."""
+    model = iiwa_dh_dynamic_model(LENGTHS)
+    geo = mm.PlantGeometry(model.getFrameId("tool"), np.array([0.0, 0.0, -1.0]),
+                           np.array([0.0, 0.0, 1.0]), K, D, 0.3, 0.005, 0.05, 0.0005, True, THETA0,
+                           np.full(7, 1e9), np.full(7, 1e-3))
+    plant = MujocoPlant(model, geo, ForceSensor())
+    plant.reset(THETA0)
+    results = [plant.step(np.full(7, 0.5), DT) for _ in range(20)]
+    assert False in results
+    plant.reset(THETA0)  # a reset clears MuJoCo's warning
+    assert plant._badqacc.number == 0
