@@ -7,8 +7,9 @@ Per run: tangential and force RMSE after the scenario's settle time (true force 
 the impact peak (max true force in the 0.5 s after the first contact), max |θ̇_k − ω_{k−1}|
 after 0.1 s (measured joint velocity against the command it follows), the first-5-ms overshoot
 of the measured θ̇ (max over joints of |θ̇| / its limit in t ≤ 5 ms), the largest measured-θ̇
-limit excursion after 0.1 s, the largest angle-limit excursion, wall time of the run and the
-median time of one control step plus its physics (sense → control → record → plant.step).
+limit excursion after 0.1 s, the largest angle-limit excursion, wall and process CPU time of the
+run (on a shared machine the CPU time is the code's cost) and the median time of one control
+step plus its physics (sense → control → record → plant.step).
 """
 
 from __future__ import annotations
@@ -41,10 +42,10 @@ def run(scenario: str, solver: str, duration: float | None) -> dict:
         cmd[k] = omega
         last[0] = time.perf_counter_ns()
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     last[0] = time.perf_counter_ns()
     df = sim.run(observer=observer)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     t = df["t"].to_numpy()
     ss = steady_state_mask(t, sc.segment_starts(), sc.settle_time)
     e_t = tangential_error(df, sc.surface.normal)
@@ -69,6 +70,7 @@ def run(scenario: str, solver: str, duration: float | None) -> dict:
         "angle_violation_max": float(df["angle_violation"].max()),
         "fallback_steps": int(df["fallback"].sum()),
         "wall_s": wall,
+        "cpu_s": cpu,
         "step_plus_physics_us_median": float(np.median(t_step[1:])),
     }
 

@@ -95,8 +95,9 @@ def test_sensor_reads_the_contact_force_along_the_normal():
 
 
 def test_servo_tracks_a_constant_joint_velocity():
-    """Free space (surface far below): ω constant; after 0.1 s |θ̇ − ω| ≤ 1e-3 rad/s and the angle
-    follows θ0 + ω t within 1e-4 rad (the servo's lag; see README, plant)."""
+    """Free space (surface far below): ω constant; after 0.1 s |θ̇ − ω| ≤ 2e-5 rad/s and the angle
+    follows θ0 + ω t within 5e-5 rad (velocity feed-forward: no steady ramp lag; what remains is
+    the coupling between joints the diagonal gains do not see)."""
     plant = make_plant(plane_z=-1.0)
     omega = 0.3 * np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
     plant.reset(THETA0)
@@ -107,8 +108,8 @@ def test_servo_tracks_a_constant_joint_velocity():
             worst_v = max(worst_v, np.abs(s.dtheta - omega).max())
             worst_q = max(worst_q, np.abs(s.theta - (THETA0 + omega * s.t)).max())
         assert plant.step(omega, DT)
-    assert worst_v <= 1e-3
-    assert worst_q <= 1e-4
+    assert worst_v <= 2e-5  # measured 5e-6 rad/s
+    assert worst_q <= 5e-5  # measured 1.6e-5 rad
     # the set-point is the integrated command
     np.testing.assert_allclose(plant.q_cmd, THETA0 + omega * 400 * DT, atol=1e-12)
 
@@ -143,15 +144,11 @@ def test_sliding_friction_is_mu_times_normal_force(mu):
         if k >= 100:
             fn, ft = plant.contact_normal_force(), plant.contact_friction_force()
             ratios.append(ft / fn)
-            # the friction on the tool points against its velocity: the contact frame's
-            # tangential force, mapped to the world, has a negative x component
-            mujoco.mj_contactForce(plant.m, plant.d, 0, plant._cf)
-            frame = plant.d.contact.frame[0].reshape(3, 3)
-            f_world = frame.T @ plant._cf[:3]
-            sign = 1.0 if plant.m.geom_bodyid[plant.d.contact.geom1[0]] == plant.m.geom_bodyid[
-                mujoco.mj_name2id(plant.m, mujoco.mjtObj.mjOBJ_GEOM, mm.TOOL_GEOM)] else -1.0
-            # MuJoCo's contact force acts on geom2 from geom1's side: put it on the tool
-            assert -sign * f_world[0] < 0.0
+            # the F/T sensor sees the same contact force (its reading is −F on the tool):
+            # the friction on the tool points against its velocity (−x) and has size |F_t|
+            on_tool = -plant.sensor_force_world()
+            assert on_tool[0] < 0.0
+            assert math.hypot(on_tool[0], on_tool[1]) == pytest.approx(ft, rel=0.01)
         assert plant.step(hold.omega(s.theta, target + v * (k * DT), v), DT)
     assert np.abs(np.array(ratios) / mu - 1.0).max() <= 0.02
 
@@ -288,8 +285,8 @@ def _closed_loop(solver="reference", duration=3.0):
 
 
 def test_closed_loop_on_circle_mujoco():
-    """The chapter's controller on the physics arm, 3 s, reference backend (measured values in
-    README, "The physics plant"; thresholds within 3× of them)."""
+    """The chapter's controller on the physics arm, 3 s, reference backend (the measured values:
+    ``benchmarks/mujoco_plant.py --duration 3 --solvers reference``; thresholds within 3×)."""
     sim, df, dq, cmd = _closed_loop()
     assert not df.attrs["diverged"]
     t = df["t"].to_numpy()
