@@ -47,11 +47,14 @@ def run(scenario: str, solver: str, duration: float | None) -> dict:
     df = sim.run(observer=observer)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     t = df["t"].to_numpy()
+    dq, cmd, t_step = dq[: t.size], cmd[: t.size], t_step[: t.size]  # a diverged run stops early
     ss = steady_state_mask(t, sc.segment_starts(), sc.settle_time)
     e_t = tangential_error(df, sc.surface.normal)
     f_true = df["force_true_n"].to_numpy()
     ferr = f_true - df["force_d_n"].to_numpy()
     touch = np.nonzero(f_true > 0)[0]
+    if not ss.any():
+        ss = np.zeros_like(t, dtype=bool)
     impact = float(f_true[touch[0]:][t[touch[0]:] <= t[touch[0]] + 0.5].max()) if touch.size else 0.0
     late = t >= 0.1
     track = float(np.abs(dq[1:] - cmd[:-1])[late[1:]].max())
@@ -60,7 +63,7 @@ def run(scenario: str, solver: str, duration: float | None) -> dict:
     early = t <= 0.005 + 1e-12
     vel_exc = np.maximum(0.0, np.maximum(dq - lim.dtheta_max, lim.dtheta_min - dq))
     return {
-        "solver": solver, "diverged": bool(df.attrs["diverged"]),
+        "solver": solver, "diverged": bool(df.attrs["diverged"]), "t_end": float(t[-1]),
         "pos_rmse_mm": 1e3 * float(np.sqrt(np.mean(e_t[ss] ** 2))),
         "force_rmse_n": float(np.sqrt(np.mean(ferr[ss] ** 2))),
         "impact_peak_n": impact,

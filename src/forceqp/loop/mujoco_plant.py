@@ -29,6 +29,13 @@ World faults act physically at the first sensing time ≥ their time: loss of co
 surface body and its spring's anchor away along −n by the fault's distance (the spring keeps
 its deflection and the surface springs to its new rest); a stiffness jump multiplies the slide
 joint's stiffness.
+
+What it does not model: actuator torque limits, motor dynamics and rotor inertia (unless the
+robot model carries armature), joint friction (unless the model has it), encoder quantisation,
+sensor filtering and communication delay; hard joint stops where the robot model has no
+position limits (the chapter's D-H arm); collisions between links; a surface with lateral or
+rotational compliance (the surface is one sprung plate moving along n); the tool's mass. The
+contact is MuJoCo's soft contact (a much stiffer spring-damper in series with the surface's).
 """
 
 from __future__ import annotations
