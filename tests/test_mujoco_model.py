@@ -100,6 +100,19 @@ def test_mass_matrix_equals_crba(robot):
         assert np.all(M[: model.nv, model.nv:] == 0.0)
 
 
+def test_joint_ranges_are_the_models_limits_in_radians():
+    model, tool = panda_arm()
+    m = mm.build_mujoco_model(model, geometry(model, tool, np.array(
+        [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])))
+    assert np.all(m.jnt_limited[:7] == 1)
+    np.testing.assert_allclose(m.jnt_range[:7, 0], model.lowerPositionLimit, rtol=1e-12)
+    np.testing.assert_allclose(m.jnt_range[:7, 1], model.upperPositionLimit, rtol=1e-12)
+    # the D-H model has no limits (Pinocchio's ±DBL_MAX): unlimited hinges
+    model, tool = iiwa()
+    m = mm.build_mujoco_model(model, geometry(model, tool, THETA0))
+    assert np.all(m.jnt_limited[:7] == 0)
+
+
 def test_gravity_compensated_and_servo_gains():
     """gravcomp = 1 on every arm body: with gravity on, a servo holding θ at u = θ applies no torque
     and the arm's bias force is the Coriolis part only (zero at rest)."""
