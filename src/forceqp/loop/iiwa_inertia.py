@@ -7,10 +7,11 @@ carried (unchanged) in MuJoCo Menagerie's ``kuka_iiwa_14/iiwa14.xml`` (BSD-3-Cla
 link's values are given in that model's link frame; the link frames are placed by the
 ``pos``/``quat`` chain of the same file (:data:`IIWA14_CHAIN`).
 
-Mapping onto the D-H model: at θ = 0 both chains stand straight up with the same joint-axis
-lines once the iiwa 14's base is yawed like the D-H base (−π/2 about z; joint 4's axis then
-points the other way, a sign convention that does not move the link) (D1 = 0.36, D3 = 0.42, D5 = 0.40 m are the iiwa 14's joint spacings), so the transform
-X_i from D-H joint frame i to the iiwa 14's link frame i is read off at θ = 0,
+Mapping onto the D-H model: D1 = 0.36, D3 = 0.42, D5 = 0.40 m are the iiwa 14's joint spacings,
+so at θ = 0 both chains stand straight up with the same joint-axis lines once the iiwa 14's base
+is yawed like the D-H base (−π/2 about z; joint 4's axis then points the other way, a sign
+convention that does not move the link). The transform X_i from D-H joint frame i to the
+iiwa 14's link frame i is read off at θ = 0,
 
     X_i = (⁰M_i^DH)⁻¹ · ⁰M_i^iiwa14,
 

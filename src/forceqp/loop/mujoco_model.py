@@ -56,12 +56,12 @@ FT_TORQUE = "ft_torque"
 #: Half extents (m) of the surface box: lateral, thickness.
 SURFACE_HALF = (1.0, 0.01)
 #: Contact impedance (solimp): MuJoCo's default. A stiffer impedance (0.99) with friction on the
-#: light sprung surface makes the contact chatter (lost on 14 % of the control samples).
+#: light sprung surface makes the contact chatter (lost on a share of the control samples).
 
 CONTACT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
 #: Time constant of the contact's friction rows, in physics steps (the normal rows: 2, MuJoCo's
 #: minimum). Friction rows as stiff as the normal ones make the sliding contact on the light
-#: sprung surface spike periodically (a one-sample +16 N pulse every 9 ms on circle-mujoco).
+#: sprung surface spike periodically (one-sample normal-force pulses while sliding).
 FRICTION_TIMECONST_STEPS = 4.0
 #: A position limit beyond this (rad or m) counts as no limit (Pinocchio's default is ±DBL_MAX).
 NO_LIMIT = 1.0e10

@@ -173,7 +173,8 @@ class MujocoPlant(Plant):
         self._qcmd[:] = theta0
         self._ctrl[:] = theta0
         self._k, self._dt, self._t0 = 0, 0.0, 0.0
-        self._loss_done = self._jump_done = False
+        self._loss_done = self._loss[0] < 0.0  # a time of −1: never
+        self._jump_done = self._jump[0] < 0.0
         self.sensor.reset()
         mujoco.mj_forward(m, d)  # all stages at the initial state (step() expects mj_step1's)
 
