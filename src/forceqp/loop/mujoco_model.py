@@ -188,6 +188,7 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
     spec.modelname = f"forceqp_{model.name or 'arm'}"
     spec.compiler.fusestatic = False
     spec.compiler.autolimits = False
+    spec.compiler.degree = False  # MjSpec's default unit for joint ranges is degrees
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
     opt = spec.option
     opt.timestep = float(geo.timestep)
