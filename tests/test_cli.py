@@ -14,10 +14,12 @@ import pytest
 
 from forceqp import bench, metrics
 from forceqp.cli import main
-from forceqp.scenario import shipped_scenarios
+from forceqp.scenario import load_scenario, shipped_scenarios
 from forceqp.trace import COLUMNS
 
-SHIPPED = list(shipped_scenarios())
+#: The kinematic-plant scenarios (every backend runs them to the end; on the physics plant
+#: pjmi's unbounded command makes the state run away: tests/test_mujoco_plant.py).
+SHIPPED = [s for s in shipped_scenarios() if load_scenario(s).plant.type == "kinematic"]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -343,3 +343,12 @@ def test_unstable_physics_is_a_failed_step():
     assert False in results
     plant.reset(THETA0)  # a reset clears MuJoCo's warning
     assert plant._badqacc.number == 0
+
+
+def test_pjmi_runaway_on_the_physics_plant_is_recorded():
+    """pjmi's command is unbounded; on the physics arm it grows until MuJoCo's acceleration is
+    non-finite: the run stops there, flagged diverged, instead of continuing from MuJoCo's reset."""
+    df = Simulation("circle-mujoco", "pjmi", duration=0.3).run()
+    assert df.attrs["diverged"] is True
+    assert 10 < len(df) < 300
+    assert np.isfinite(df[["theta_1", "theta_7", "x", "z"]].to_numpy()).all()
