@@ -15,7 +15,7 @@ SPEC_COLUMNS = (
     + ["x", "y", "z", "x_d", "y_d", "z_d", "ori_err_rad", "force_n", "force_true_n", "force_d_n",
        "kp_hat", "kd_hat", "a_hat_1", "a_hat_2", "a_hat_3", "a_hat_4", "eq_residual",
        "box_violation", "angle_violation", "velocity_violation", "status", "fallback",
-       "adapt_skipped", "solve_us", "step_us"]
+       "adapt_skipped", "contact_state", "solve_us", "step_us"]
 )
 
 

@@ -5,7 +5,11 @@ Along the surface normal n (admittance, with the signed penetration s = n·(p₀
     ṡ_r = (F_d − K̂p s) / K̂d            → settles at s = F_d/K̂p, i.e. F = F_d when K̂p = k_p,
 
 and ṡ = −n·ẋ, so the normal part of the Cartesian reference is −n ṡ_r. Out of contact
-(s < 0) the same law pushes towards the surface. In the tangent plane (P_t = I − n nᵀ):
+(s < 0) the same law pushes towards the surface. The plane is the controller's belief,
+n·p = ``offset`` (moved by the contact recovery), and with surface-offset estimation s is
+measured from the believed plane shifted by the estimate δ̂: s = offset + δ̂ − n·x. While the
+controller searches for a lost contact the normal rate is the search speed instead,
+ṡ_r = v_search (a motion along −n). In the tangent plane (P_t = I − n nᵀ):
 
     ẋ_t = P_t (ẋ_d + K_t (x_d − x)).
 
@@ -22,10 +26,15 @@ from numba import njit
 
 
 @njit(cache=True)
-def _reference(b, n, offset, k_t, k_o, x, x_d, xdot_d, ori_err, force_d, kp_hat, kd_hat):
-    """b[:3] = P_t(ẋ_d + K_t(x_d − x)) − n ṡ_r, ṡ_r = (F_d − K̂p s)/K̂d; b[3:] = K_o ori_err."""
-    s = offset - (n[0] * x[0] + n[1] * x[1] + n[2] * x[2])
-    sdot_r = (force_d - kp_hat * s) / kd_hat
+def _reference(b, n, offset, k_t, k_o, x, x_d, xdot_d, ori_err, force_d, kp_hat, kd_hat,
+               search_rate):
+    """b[:3] = P_t(ẋ_d + K_t(x_d − x)) − n ṡ_r, ṡ_r = (F_d − K̂p s)/K̂d (or ``search_rate``
+    when it is > 0); b[3:] = K_o ori_err."""
+    if search_rate > 0.0:
+        sdot_r = search_rate
+    else:
+        s = offset - (n[0] * x[0] + n[1] * x[1] + n[2] * x[2])
+        sdot_r = (force_d - kp_hat * s) / kd_hat
     v0 = xdot_d[0] + k_t * (x_d[0] - x[0])
     v1 = xdot_d[1] + k_t * (x_d[1] - x[1])
     v2 = xdot_d[2] + k_t * (x_d[2] - x[2])
@@ -45,7 +54,7 @@ class AdmittanceReference:
     def __init__(self, normal: np.ndarray, plane_offset: float, tangential_gain: float,
                  orientation_gain: float, rows: int) -> None:
         self.n = np.asarray(normal, float)
-        self.offset = float(plane_offset)  # n·p₀ of the known (nominal) plane
+        self.offset = float(plane_offset)  # n·p₀ of the believed plane (moved by recovery)
         self.P_t = np.eye(3) - np.outer(self.n, self.n)
         self.k_t = float(tangential_gain)
         self.k_o = float(orientation_gain)
@@ -53,18 +62,22 @@ class AdmittanceReference:
         self.b = np.zeros(rows)
         self.ori_err = np.zeros(3)
 
-    def penetration(self, x: np.ndarray) -> float:
-        """s = n·(p₀ − x) on the known plane (m)."""
-        return self.offset - float(self.n @ x)
+    def penetration(self, x: np.ndarray, delta: float = 0.0) -> float:
+        """s = n·p₀ + δ̂ − n·x on the believed plane shifted by δ̂ (m)."""
+        return self.offset + delta - float(self.n @ x)
 
     def normal_rate(self, s: float, force_d: float, kp_hat: float, kd_hat: float) -> float:
         """ṡ_r = (F_d − K̂p s)/K̂d (m/s), eq. (3.9) along the normal."""
         return (force_d - kp_hat * s) / kd_hat
 
     def compute(self, x: np.ndarray, x_d: np.ndarray, xdot_d: np.ndarray, R: np.ndarray,
-                R_d: np.ndarray, force_d: float, kp_hat: float, kd_hat: float) -> np.ndarray:
-        """Return b (written in place in ``self.b``); also sets ``self.ori_err`` = log(R_d Rᵀ)."""
+                R_d: np.ndarray, force_d: float, kp_hat: float, kd_hat: float,
+                delta: float = 0.0, search_rate: float = 0.0) -> np.ndarray:
+        """Return b (written in place in ``self.b``); also sets ``self.ori_err`` = log(R_d Rᵀ).
+
+        ``delta``: the surface-offset estimate δ̂ (m); ``search_rate`` > 0: the normal rate
+        ṡ_r while searching (m/s), replacing (3.9)'s."""
         self.ori_err[:] = pin.log3(R_d @ R.T)
-        _reference(self.b, self.n, self.offset, self.k_t, self.k_o, x, x_d, xdot_d, self.ori_err,
-                   force_d, kp_hat, kd_hat)
+        _reference(self.b, self.n, self.offset + delta, self.k_t, self.k_o, x, x_d, xdot_d,
+                   self.ori_err, force_d, kp_hat, kd_hat, search_rate)
         return self.b

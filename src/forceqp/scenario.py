@@ -4,7 +4,7 @@ A scenario is loaded by shipped name (``load_scenario("circle")``) or by path. V
 strict: a missing required key, an unknown key, a wrong type or vector length, a non-finite
 number, a normal that is not unit (1e-9), in-plane axes that are not orthonormal or not in the
 plane (1e-9), dt ≤ 0, duration ≤ 0, a limit with min > max, θ0 outside its limits, or a path
-off the surface (1e-9) raises one :class:`~forceqp.errors.ScenarioError` naming the file, the
+off the believed surface (``[surface] point_estimate``, default ``point``; 1e-9) raises one :class:`~forceqp.errors.ScenarioError` naming the file, the
 key and the problem. The schema is documented in README.md ("Scenario schema").
 """
 
@@ -20,6 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .adaptation import available as adaptation_laws
 from .errors import ScenarioError
 from .trajectory import (CirclePath, ConstantForce, ForceProfile, Path, PointsPath, RhodoneaPath,
                          SineForce)
@@ -50,6 +51,12 @@ class SurfaceSpec:
     damping: float
     stiffness_estimate: float
     damping_estimate: float
+    point_estimate: np.ndarray | None = None  # the controller's belief of ``point`` (None: point)
+
+    @property
+    def believed_point(self) -> np.ndarray:
+        """The point the controller believes the surface passes through (``point_estimate``)."""
+        return self.point if self.point_estimate is None else self.point_estimate
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,12 @@ class ControllerSpec:
     stiffness_range: np.ndarray = field(default_factory=lambda: np.array([100.0, 1.0e6]))
     damping_range: np.ndarray = field(default_factory=lambda: np.array([0.5, 1.0e4]))
     length_range: np.ndarray = field(default_factory=lambda: np.array([0.05, 1.0]))
+    adaptation: str = "chapter"
+    forgetting_time: float = 0.5
+    rls_p0: np.ndarray = field(default_factory=lambda: np.array([1.0e9, 1.0e4]))
+    estimate_surface_offset: bool = False
+    contact_timeout: float = 0.2
+    search_speed: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -274,7 +287,8 @@ def _limits(r: _Reader, lo: str, hi: str) -> tuple[np.ndarray, np.ndarray]:
 def _on_plane(r: _Reader, k: str, p: np.ndarray, point: np.ndarray, normal: np.ndarray) -> None:
     off = float(np.dot(p - point, normal))
     if abs(off) > UNIT_TOL:
-        raise r.err(k, f"is {off:.3g} m off the surface (must lie on it to 1e-9)")
+        raise r.err(k, f"is {off:.3g} m off the surface (the believed one: [surface] "
+                       "point_estimate, default point; must lie on it to 1e-9)")
 
 
 def _in_plane_axes(r: _Reader, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -302,11 +316,11 @@ def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
         if times[0] != 0.0:
             raise r.err("times", f"must start at 0.0, got {times[0]}")
         for i, p in enumerate(pts):
-            _on_plane(r, f"points[{i}]", p, surface.point, surface.normal)
+            _on_plane(r, f"points[{i}]", p, surface.believed_point, surface.normal)
         path: Path = PointsPath(points=pts, times=times)
     else:
         center = r.vector("center", 3)
-        _on_plane(r, "center", center, surface.point, surface.normal)
+        _on_plane(r, "center", center, surface.believed_point, surface.normal)
         omega = r.number("omega")
         u, v = _in_plane_axes(r, surface.normal)
         if kind == "circle":
@@ -359,6 +373,12 @@ def _parse_controller(top: _Reader) -> ControllerSpec:
         stiffness_range=r.range_pair("stiffness_range", (100.0, 1.0e6)),
         damping_range=r.range_pair("damping_range", (0.5, 1.0e4)),
         length_range=r.range_pair("length_range", (0.05, 1.0)),
+        adaptation=r.string("adaptation", d.adaptation, tuple(adaptation_laws())),
+        forgetting_time=r.number("forgetting_time", d.forgetting_time, positive=True),
+        rls_p0=r.vector("rls_p0", 2, list(d.rls_p0), positive=True),
+        estimate_surface_offset=r.boolean("estimate_surface_offset", d.estimate_surface_offset),
+        contact_timeout=r.number("contact_timeout", d.contact_timeout, positive=True),
+        search_speed=r.number("search_speed", d.search_speed, positive=True),
     )
     r.finish()
     return c
@@ -419,9 +439,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         raise sr.err("normal", f"must be a unit vector (norm {np.linalg.norm(normal):.12g}, off 1 by more than 1e-9)")
     kp = sr.number("stiffness", positive=True)
     kd = sr.number("damping", positive=True)
+    has_estimate = sr.raw("point_estimate", False) is not None
+    point_estimate = sr.vector("point_estimate", 3) if has_estimate else None
     surface = SurfaceSpec(point, normal, kp, kd,
                           sr.number("stiffness_estimate", kp, positive=True),
-                          sr.number("damping_estimate", kd, positive=True))
+                          sr.number("damping_estimate", kd, positive=True), point_estimate)
     sr.finish()
 
     path = _parse_path(top, surface)

@@ -19,7 +19,7 @@ def columns(n: int = 7, n_params: int = 4) -> tuple[str, ...]:
            "kp_hat", "kd_hat")
         + tuple(f"a_hat_{i}" for i in range(1, n_params + 1))
         + ("eq_residual", "box_violation", "angle_violation", "velocity_violation", "status",
-           "fallback", "adapt_skipped", "solve_us", "step_us")
+           "fallback", "adapt_skipped", "contact_state", "solve_us", "step_us")
     )
 
 
@@ -31,14 +31,14 @@ DTHETA = slice(COL["dtheta_1"], COL["dtheta_7"] + 1)
 POS = slice(COL["x"], COL["z"] + 1)
 POS_D = slice(COL["x_d"], COL["z_d"] + 1)
 A_HAT = slice(COL["a_hat_1"], COL["a_hat_4"] + 1)
-INT_COLUMNS = ("fallback", "adapt_skipped")
+INT_COLUMNS = ("fallback", "adapt_skipped", "contact_state")
 STATUS_NAMES = ("optimal", "inaccurate", "infeasible", "iteration_limit", "error")
 STATUS_CODE = {s: i for i, s in enumerate(STATUS_NAMES)}
 
 
 @njit(cache=True)
 def record_row(row, n, n_params, t, theta, omega, x, x_d, ori, f_meas, f_true, fd, kp, kd, p_hat,
-               eqr, boxv, angle_v, vel_v, status, fallback, skipped, solve_us):
+               eqr, boxv, angle_v, vel_v, status, fallback, skipped, contact_state, solve_us):
     """Write one row in the order of :func:`columns` (n, n_params); step_us is left to the caller."""
     row[0] = t
     for i in range(n):
@@ -65,7 +65,8 @@ def record_row(row, n, n_params, t, theta, omega, x, x_d, ori, f_meas, f_true, f
     row[o + 4] = status
     row[o + 5] = fallback
     row[o + 6] = skipped
-    row[o + 7] = solve_us
+    row[o + 7] = contact_state
+    row[o + 8] = solve_us
 
 
 class TraceBuffer:

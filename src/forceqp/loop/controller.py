@@ -3,10 +3,18 @@
 Per call of :meth:`Controller.step`, at t_k = k dt, from the reading of θ_k, θ̇_k = ω_{k−1}, the
 tool's x_k, ẋ_k, R_k and the force reading F_k:
 
-1. adaptation (:mod:`forceqp.adaptation`): Ŵ = [K̂p, K̂d] by (3.11c) on steps in contact
-   (a positive reading and s > 0 on the believed plane), p̂ by (3.11d) every step, with
-   Y(θ_k, θ̇_k); a non-finite reading skips both (``adapt_skipped``);
-2. the reference velocity ẋ̂_r (3.9) from the updated estimates (:mod:`forceqp.admittance`);
+0. the contact state (:mod:`forceqp.loop.recovery`): approach, contact or search; when the
+   contact returns after a search, the believed plane is moved to where it returned:
+   n·p̂₀ = n·x_k + F_k/K̂p (the penetration the reading implies);
+1. adaptation by the scenario's law (:mod:`forceqp.adaptation`: ``chapter`` (3.11c, d),
+   ``normalized``, ``rls``): Ŵ = [K̂p, K̂d] from η = [s, ṡ] on steps in contact (a positive
+   reading and s > 0 on the believed plane, not searching), p̂ every step from Y(θ_k, θ̇_k) and
+   ẋ_k; a non-finite reading skips both (``adapt_skipped``). With surface-offset estimation
+   Ŵ = [K̂p, K̂d, (kδ)^] from η = [s_nom, ṡ, 1] (F = k(s_nom + δ) + c ṡ, s_nom on the believed
+   plane) on steps in contact state with a reading above the contact threshold, and
+   δ̂ = (kδ)^/K̂p (clipped to ±OFFSET_RANGE_M);
+2. the reference velocity ẋ̂_r (3.9) from the updated estimates with s = s_nom + δ̂
+   (:mod:`forceqp.admittance`), or the search motion along −n while searching;
 3. the escape-velocity box (§3.3.1, :mod:`forceqp.bounds`);
 4. the step problem (3.10) with A = J(θ_k, p̂), written in place (:mod:`forceqp.problem`);
 5. the backend's solve; for a QP-solver backend whose status is not ``optimal`` or whose
@@ -28,7 +36,8 @@ import numpy as np
 import qpsolvers
 
 from .. import solvers
-from ..adaptation import ForceAdaptation, LengthAdaptation
+from .. import adaptation
+from ..adaptation import ForceLaw, LawGains, ParamLaw
 from ..admittance import AdmittanceReference
 from ..bounds import _escape_box
 from ..contact import penetration_and_rate
@@ -40,9 +49,26 @@ from ..solvers.check import residuals
 from ..solvers.fallback import make_fallback
 from ..trajectory import ForceProfile, Path
 from .plant import Sensed
+from .recovery import CONTACT, SEARCH, ContactRecovery
 
 #: Loop facts a backend may declare among its settings; the controller fills them in.
 LOOP_SETTINGS = ("dt", "epsilon")
+
+#: Surface-offset estimation: |δ̂| is kept below this (m) ...
+OFFSET_RANGE_M = 0.1
+#: ... and the third entry kδ of Ŵ has the gain Γ₁[0]·OFFSET_SCALE_M² (gradient laws) or the
+#: prior covariance rls_p0[0]·OFFSET_SCALE_M² (rls): a prior offset of a few centimetres.
+OFFSET_SCALE_M = 0.05
+
+
+def _per_param(values: np.ndarray, count: int, what: str) -> np.ndarray:
+    """A vector of ``count`` entries from one of that size or a constant one."""
+    v = np.asarray(values, float).ravel()
+    if v.size == count:
+        return v.copy()
+    if v.size and np.all(v == v[0]):
+        return np.full(count, float(v[0]))
+    raise ValueError(f"{what} has {v.size} entries; the robot model has {count} parameters")
 
 
 def build_backend(solver: str | Backend, profile: str, settings: Mapping[str, Any] | None,
@@ -64,10 +90,12 @@ class Controller:
     Args:
         robot: the controller's kinematic model (its own instance).
         params0: initial estimate p̂ of the kinematic parameters.
-        plane_point, plane_normal: the believed surface (unit normal towards the tool).
+        plane_point, plane_normal: the believed surface (unit normal towards the tool; the
+            scenario's ``point_estimate``).
         stiffness0, damping0: initial estimates K̂p (N/m), K̂d (N·s/m).
         path, force: the desired path x_d(t) and force F_d(t).
-        config: gains, adaptation rates and ranges (the scenario's ``[controller]``).
+        config: gains, adaptation law, rates and ranges, offset estimation, recovery (the
+            scenario's ``[controller]``).
         rows: task rows m (6 "pose", 3 "position").
         dt: control period (s).
         backend: the step-QP backend.
@@ -88,12 +116,17 @@ class Controller:
         self.fallback = make_fallback(fallback, backend.profile) if backend.is_qp_solver else None
         self.buffer = StepProblemBuffer(rows, robot.n, relaxed=relaxed, rho=rho)
         normal = np.asarray(plane_normal, float)
-        self.reference = AdmittanceReference(normal, float(normal @ np.asarray(plane_point, float)),
-                                             config.tangential_gain, config.orientation_gain, rows)
+        self._offset0 = float(normal @ np.asarray(plane_point, float))
+        self.reference = AdmittanceReference(normal, self._offset0, config.tangential_gain,
+                                             config.orientation_gain, rows)
+        self.law = adaptation.get(config.adaptation)
+        self.estimate_offset = bool(config.estimate_surface_offset)
+        self.recovery = ContactRecovery(config.contact_timeout, config.search_speed)
         self._p0 = np.array(params0, float)
         self._w0 = (float(stiffness0), float(damping0))
-        self.force_law: ForceAdaptation
-        self.param_law: LengthAdaptation
+        self._eta = np.zeros(3 if self.estimate_offset else 2)
+        self.force_law: ForceLaw
+        self.param_law: ParamLaw
         n = robot.n
         self._Y = np.zeros((3, robot.n_params))
         self._J = np.zeros((rows, n))
@@ -124,16 +157,35 @@ class Controller:
         ct, sf = sc.controller, sc.surface
         backend = build_backend(solver, profile, settings, sc.dt, ct.epsilon)
         robot = robot if robot is not None else robot_model(sc)
-        return cls(robot, sc.robot.lengths_estimate, sf.point, sf.normal, sf.stiffness_estimate,
+        return cls(robot, sc.robot.lengths_estimate, sf.believed_point, sf.normal,
+                   sf.stiffness_estimate,
                    sf.damping_estimate, sc.path, sc.force, ct, sc.rows, sc.dt, backend,
                    fallback=fallback, relaxed=relaxed, rho=rho)
 
     # -- state ----------------------------------------------------------------------------
     def _reset_estimates(self) -> None:
+        """New laws at the initial estimates; the believed surface and the contact state back
+        to the scenario's."""
         ct = self.config
-        self.force_law = ForceAdaptation(self._w0[0], self._w0[1], ct.gamma_w, ct.stiffness_range,
-                                         ct.damping_range)
-        self.param_law = LengthAdaptation(self._p0, ct.gamma_a, ct.length_range)
+        kr, dr = ct.stiffness_range, ct.damping_range
+        w0 = [self._w0[0], self._w0[1]]
+        lo, hi = [kr[0], dr[0]], [kr[1], dr[1]]
+        gamma, p0 = list(ct.gamma_w), list(ct.rls_p0)
+        if self.estimate_offset:  # third entry kδ, prior δ = 0 (module constants)
+            w0.append(0.0)
+            lo.append(-kr[1] * OFFSET_RANGE_M)
+            hi.append(kr[1] * OFFSET_RANGE_M)
+            gamma.append(ct.gamma_w[0] * OFFSET_SCALE_M**2)
+            p0.append(ct.rls_p0[0] * OFFSET_SCALE_M**2)
+        self.force_law = self.law.force(np.array(w0), np.array(lo), np.array(hi),
+                                        LawGains(np.array(gamma), np.array(p0), ct.forgetting_time))
+        npar = self.robot.n_params
+        plo, phi = np.full(npar, ct.length_range[0]), np.full(npar, ct.length_range[1])
+        self.param_law = self.law.params(
+            _per_param(self._p0, npar, "the initial parameter estimate"), plo, phi,
+            LawGains(_per_param(ct.gamma_a, npar, "gamma_a"), (phi - plo) ** 2, ct.forgetting_time))
+        self.reference.offset = self._offset0
+        self.recovery.reset()
 
     def reset(self, theta0: np.ndarray, rotation_d: np.ndarray | None = None) -> None:
         """Start a run at θ0: estimates back to their initial values, the backend's state
@@ -157,6 +209,20 @@ class Controller:
         return float(self.force_law.W[1])
 
     @property
+    def offset_hat(self) -> float:
+        """δ̂ (m): the estimated offset of the surface from the believed plane along n (0 when
+        not estimated)."""
+        if not self.estimate_offset:
+            return 0.0
+        W = self.force_law.W
+        return min(max(W[2] / W[0], -OFFSET_RANGE_M), OFFSET_RANGE_M)
+
+    @property
+    def contact_state(self) -> int:
+        """0 approach, 1 contact, 2 search (:mod:`forceqp.loop.recovery`)."""
+        return self.recovery.state
+
+    @property
     def params_hat(self) -> np.ndarray:
         """p̂ (a live view: it changes with each step)."""
         return self.param_law.a
@@ -173,24 +239,45 @@ class Controller:
         fd = self.force_profile(t)
         self.force_d = fd
         W = self.force_law.W
+        f = s.force
+        finite = math.isfinite(f)
+        # 0. contact state; the believed plane moves to where a searched-for contact returns
+        delta = self.offset_hat
+        pen_nom, pen_rate = penetration_and_rate(ref.offset, ref.n, s.x, s.xdot)
+        pen = pen_nom + delta
+        rec = self.recovery
+        if rec.update(f, fd, pen, dt):
+            ref.offset += f / W[0] - pen_nom
+            if self.estimate_offset:
+                W[2] = 0.0
+            delta = 0.0
+            pen_nom = pen = f / W[0]
         # 1. adaptation
         skipped = 0
         if ct.adapt:
-            f = s.force
-            if math.isfinite(f):
-                pen, pen_rate = penetration_and_rate(ref.offset, ref.n, s.x, s.xdot)
-                if f > 0.0 and pen > 0.0:
+            if finite:
+                if self.estimate_offset:
+                    gate = rec.state == CONTACT and f > rec.threshold(fd)
+                else:
+                    gate = f > 0.0 and pen > 0.0 and rec.state != SEARCH
+                if gate:
+                    eta = self._eta
+                    eta[0] = pen_nom
                     if ct.eta == "printed":
-                        eta1 = ref.normal_rate(pen, fd, W[0], W[1])
+                        eta[1] = ref.normal_rate(pen, fd, W[0], W[1])
                     else:
-                        eta1 = pen_rate
-                    self.force_law.update(pen, eta1, f, dt)
+                        eta[1] = pen_rate
+                    if self.estimate_offset:
+                        eta[2] = 1.0
+                    self.force_law.update(eta, f, dt)
+                    delta = self.offset_hat
                 self.param_law.update(Y, s.xdot, dt)
             else:
                 skipped = 1
         self.adapt_skipped = skipped
         # 2-4. reference, box, step problem
-        b = ref.compute(s.x, self.x_d, self.xdot_d, s.R, self.R_d, fd, W[0], W[1])
+        b = ref.compute(s.x, self.x_d, self.xdot_d, s.R, self.R_d, fd, W[0], W[1], delta,
+                        rec.search_rate)
         rb = robot.limits
         _escape_box(s.theta, rb.theta_min, rb.theta_max, rb.dtheta_min, rb.dtheta_max, ct.alpha,
                     self.lb, self.ub)

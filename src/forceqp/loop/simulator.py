@@ -68,7 +68,7 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
                        _violation(s.theta, lim.theta_min, lim.theta_max),
                        _violation(omega, lim.dtheta_min, lim.dtheta_max),
                        STATUS_CODE[sol.status.value], controller.fell_back,
-                       controller.adapt_skipped, sol.solve_ns * 1e-3)
+                       controller.adapt_skipped, controller.recovery.state, sol.solve_ns * 1e-3)
             data[k, step_col] = (time.perf_counter_ns() - t0) * 1e-3
             if observer is not None:  # measurement, outside the timed step
                 observer(k, controller.problem, sol, omega, controller.fell_back)
