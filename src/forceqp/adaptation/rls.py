@@ -97,9 +97,10 @@ def _forget(R, lam):
 
 
 @njit(cache=True)
-def rls_force_step(W, D, R, L, g, lo, hi, eta, force, lam, reset_fraction, reset_min):
-    """One RLS step for F = ηᵀW in scaled coordinates (module docstring); returns 1 on a
-    covariance reset, else 0. D = √p₀, R the scaled information matrix, L, g workspaces."""
+def rls_force_step(W, W_prior, D, R, L, g, lo, hi, eta, force, lam, reset_fraction, reset_min):
+    """One RLS step with stabilised forgetting for F = ηᵀW in scaled coordinates (module
+    docstring); returns 1 on a covariance reset (R̃ ← I, prior ← Ŵ), else 0. D = √p₀, R the
+    scaled information matrix, L, g workspaces."""
     m = W.shape[0]
     e = force
     for i in range(m):
@@ -110,16 +111,18 @@ def rls_force_step(W, D, R, L, g, lo, hi, eta, force, lam, reset_fraction, reset
             for j in range(m):
                 R[i, j] = 0.0
             R[i, i] = 1.0
+            W_prior[i] = W[i]
         reset = 1
     _forget(R, lam)
     for i in range(m):
-        g[i] = D[i] * eta[i]
-    for i in range(m):
+        phi = D[i] * eta[i]
         for j in range(m):
-            R[i, j] += g[i] * g[j]
+            R[i, j] += phi * D[j] * eta[j]
+        # R̃⁻¹[φ̃ e + (1 − λ)(θ₀ − θ)/D]
+        g[i] = phi * e + (1.0 - lam) * (W_prior[i] - W[i]) / D[i]
     _cholesky_solve(R, L, g)
     for i in range(m):
-        W[i] = min(max(W[i] + D[i] * g[i] * e, lo[i]), hi[i])
+        W[i] = min(max(W[i] + D[i] * g[i], lo[i]), hi[i])
     return reset
 
 
@@ -182,10 +185,11 @@ class RlsForce(_Rls, ForceLaw):
     def __init__(self, theta0: np.ndarray, lo: np.ndarray, hi: np.ndarray, gains: LawGains) -> None:
         ForceLaw.__init__(self, theta0, lo, hi, gains)
         self._init_rls(self.theta.shape[0])
+        self.prior = self.theta.copy()
         self.resets = 0
 
     def update(self, eta: np.ndarray, force: float, dt: float) -> None:
-        self.resets += rls_force_step(self.theta, self.D, self.R, self._L, self._g, self.lo,
+        self.resets += rls_force_step(self.theta, self.prior, self.D, self.R, self._L, self._g, self.lo,
                                       self.hi, eta, force, self.forgetting(dt), RESET_FRACTION,
                                       RESET_MIN_N)
 
