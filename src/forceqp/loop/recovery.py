@@ -58,7 +58,7 @@ class ContactRecovery:
             return resumed
         if self.state == CONTACT or (self.state == APPROACH and penetration > 0.0):
             self.low_s += dt
-            if self.low_s > self.timeout_s:
+            if self.low_s > self.timeout_s * (1.0 + 1e-9):  # (sums of dt carry rounding)
                 self.state = SEARCH
                 self.low_s = 0.0
         elif self.state == APPROACH:  # above the believed surface: still approaching
