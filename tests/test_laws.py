@@ -267,3 +267,31 @@ def test_rls_param_law_equals_a_plain_numpy_twin():
         R = lam * R + (1 - lam) * np.eye(4) + Yt.T @ Yt
         a = np.clip(a + D * np.linalg.solve(R, Yt.T @ (xdot - Y @ a)), 0.05, 1.0)
     np.testing.assert_allclose(pl.a, a, rtol=1e-10)
+
+
+@pytest.mark.parametrize("law", ["chapter", "normalized"])
+def test_gradient_param_laws_are_the_exact_flow(law):
+    """One step equals the exact solution of dâ/dt = −Γ'Yᵀ(Yâ − ẋ) over dt (Y, ẋ frozen) from
+    scipy's matrix exponential, Γ' = Γ (chapter) or Γ/(1 + T tr(YΓYᵀ)) (normalized)."""
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(6)
+    T, dt = 0.5, 0.02
+    checked = 0
+    for _ in range(5):
+        pl = _param_law(law)
+        a0 = pl.a.copy()
+        Y, xdot = rng.normal(size=(3, 4)), rng.normal(size=3) * 0.1
+        gamma = pl.gamma.copy()
+        if law == "normalized":
+            gamma = gamma / (1.0 + T * float(np.trace(Y @ np.diag(gamma) @ Y.T)))
+        G = np.diag(gamma)
+        M = np.zeros((5, 5))
+        M[:4, :4] = -G @ Y.T @ Y
+        M[:4, 4] = G @ Y.T @ xdot
+        want = (expm(M * dt) @ np.append(a0, 1.0))[:4]
+        pl.update(Y, xdot, dt)
+        if np.all((want > 0.05) & (want < 1.0)):  # projection inactive
+            np.testing.assert_allclose(pl.a, want, rtol=1e-9, atol=1e-12)
+            checked += 1
+    assert checked >= 3
