@@ -281,7 +281,8 @@ def test_gradient_param_laws_are_the_exact_flow(law):
     for _ in range(5):
         pl = _param_law(law)
         a0 = pl.a.copy()
-        Y, xdot = rng.normal(size=(3, 4)), rng.normal(size=3) * 0.1
+        Y = rng.normal(size=(3, 4))
+        xdot = Y @ np.array([0.36, 0.42, 0.40, 0.26]) + 0.01 * rng.normal(size=3)
         gamma = pl.gamma.copy()
         if law == "normalized":
             gamma = gamma / (1.0 + T * float(np.trace(Y @ np.diag(gamma) @ Y.T)))
