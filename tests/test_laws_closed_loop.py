@@ -74,8 +74,8 @@ def test_rls_with_a_noisy_sensor(name):
     d["duration"] = 6.0
     d["faults"] = {"force_noise_std": 0.5, "seed": 7}
     sc, sim, tr = run(d)
-    # issue target 0.25 N; measured 0.030 / 0.017 N (the reading's own noise is 0.5 N)
-    assert force_rmse(sc, tr) <= 0.06
+    # issue target 0.25 N; measured 0.010 / 0.011 N (the reading's own noise is 0.5 N)
+    assert force_rmse(sc, tr) <= 0.03
 
 
 def test_rls_with_a_noisy_sensor_and_a_tighter_damping_prior():
@@ -104,6 +104,30 @@ def test_rls_after_a_stiffness_jump():
     after = tr["t"].to_numpy() >= 2.0
     lo = sc.controller.damping_range[0]
     assert tr["kd_hat"].to_numpy()[after].min() > 10 * lo  # measured 19.99 N·s/m, floor 0.5
+
+
+def test_stiff_contact_identified_exactly_keeps_the_sampled_admittance_stable():
+    """k = 47 300 N/m, c = 19 N·s/m (sweep sample 29): with K̂ = (k, c) exactly, (3.9) sampled
+    at 1 ms has the gain dt·K̂p/K̂d ≈ 2.5 > 2 per step and diverges; the admittance damping
+    floor dt·K̂p of the non-chapter laws keeps it stable."""
+    d = shipped("circle")
+    d["duration"] = 4.0
+    d["surface"].update(stiffness=47300.0, damping=19.0)
+    d["faults"] = {"force_noise_std": 0.45, "seed": 1}
+    sc, sim, tr = run(d)
+    assert force_rmse(sc, tr) <= 0.04  # measured 0.013 N (without the floor: 51 N)
+    assert tr["kp_hat"].iloc[-1] == pytest.approx(47300.0, rel=0.01)
+    ctl = sim.controller
+    assert ctl.admittance_damping == max(ctl.kd_hat, sc.dt * ctl.kp_hat)
+
+
+def test_the_chapter_law_divides_by_its_own_kd():
+    sc = scenario_from_dict(shipped("circle"))
+    from forceqp.loop import Controller
+
+    ctl = Controller.from_scenario(sc)
+    ctl.force_law.W[:] = [47300.0, 0.5]  # dt·K̂p = 47.3 > K̂d
+    assert ctl.admittance_damping == 0.5
 
 
 def offset_case(dz: float, estimate: bool, law: str = "rls"):
