@@ -14,7 +14,11 @@ tool's x_k, ẋ_k, R_k and the force reading F_k:
    plane) on steps in contact state with a reading above the contact threshold, and
    δ̂ = (kδ)^/K̂p (clipped to ±OFFSET_RANGE_M);
 2. the reference velocity ẋ̂_r (3.9) from the updated estimates with s = s_nom + δ̂
-   (:mod:`forceqp.admittance`), or the search motion along −n while searching;
+   (:mod:`forceqp.admittance`), or the search motion along −n while searching. Sampled at
+   dt, (3.9) moves s by dt·(K̂p/K̂d)·(F_d/K̂p − s) per step: it overshoots for K̂d < dt·K̂p and
+   diverges for K̂d < dt·K̂p/2 (a stiff contact identified exactly, with a light damping). For
+   every law but ``chapter`` the admittance therefore uses max(K̂d, dt·K̂p); ``chapter``
+   keeps the chapter's (3.9) as printed;
 3. the escape-velocity box (§3.3.1, :mod:`forceqp.bounds`);
 4. the step problem (3.10) with A = J(θ_k, p̂), written in place (:mod:`forceqp.problem`);
 5. the backend's solve; for a QP-solver backend whose status is not ``optimal`` or whose
@@ -120,6 +124,8 @@ class Controller:
         self.reference = AdmittanceReference(normal, self._offset0, config.tangential_gain,
                                              config.orientation_gain, rows)
         self.law = adaptation.get(config.adaptation)
+        # admittance damping floor dt·K̂p (step 2 of the module docstring); 0 for the chapter's
+        self._kd_floor_per_kp = 0.0 if self.law.name == "chapter" else self.dt
         self.estimate_offset = bool(config.estimate_surface_offset)
         self.recovery = ContactRecovery(config.contact_timeout, config.search_speed)
         self._p0 = np.array(params0, float)
@@ -218,6 +224,13 @@ class Controller:
         return min(max(W[2] / W[0], -OFFSET_RANGE_M), OFFSET_RANGE_M)
 
     @property
+    def admittance_damping(self) -> float:
+        """The damping (3.9) divides by: K̂d, or max(K̂d, dt·K̂p) for the laws other than
+        ``chapter`` (module docstring, step 2)."""
+        W = self.force_law.W
+        return max(W[1], self._kd_floor_per_kp * W[0])
+
+    @property
     def contact_state(self) -> int:
         """0 approach, 1 contact, 2 search (:mod:`forceqp.loop.recovery`)."""
         return self.recovery.state
@@ -264,7 +277,7 @@ class Controller:
                     eta = self._eta
                     eta[0] = pen_nom
                     if ct.eta == "printed":
-                        eta[1] = ref.normal_rate(pen, fd, W[0], W[1])
+                        eta[1] = ref.normal_rate(pen, fd, W[0], self.admittance_damping)
                     else:
                         eta[1] = pen_rate
                     if self.estimate_offset:
@@ -276,8 +289,8 @@ class Controller:
                 skipped = 1
         self.adapt_skipped = skipped
         # 2-4. reference, box, step problem
-        b = ref.compute(s.x, self.x_d, self.xdot_d, s.R, self.R_d, fd, W[0], W[1], delta,
-                        rec.search_rate)
+        b = ref.compute(s.x, self.x_d, self.xdot_d, s.R, self.R_d, fd, W[0],
+                        self.admittance_damping, delta, rec.search_rate)
         rb = robot.limits
         _escape_box(s.theta, rb.theta_min, rb.theta_max, rb.dtheta_min, rb.dtheta_max, ct.alpha,
                     self.lb, self.ub)
