@@ -2,46 +2,59 @@
 
 Regression y = φᵀθ* (force: y = F, φ = η; kinematics: y = ẋ ∈ ℝ³, φᵀ = Y). With the forgetting
 factor λ = e^{−dt/T} (T the memory time, ``forgetting_time``) and the prior covariance
-P₀ = diag(p₀) (``rls_p0``), the information matrix R = P⁻¹ and the estimate follow
+P₀ = diag(p₀) (``rls_p0`` for [k, c]), the information matrix R = P⁻¹ follows
 
-    R_k = λ R_{k−1} + (1 − λ) R₀ + φ_k φ_kᵀ,          R₀ = P₀⁻¹,  R_0 = R₀,
-    θ_k = θ_{k−1} + R_k⁻¹ φ_k (y_k − φ_kᵀ θ_{k−1}),
+    R_k = λ R_{k−1} + (1 − λ) R₀ + φ_k φ_kᵀ,          R₀ = P₀⁻¹,  R_0 = R₀:
 
-then the box projection. This is exponentially forgetting least squares whose forgotten
-information is replaced by the prior's, (1 − λ)R₀ per step ("regularised forgetting", Kulhavý
-& Zarrop, Int. J. Control 1993; Gunnarsson, Automatica 1996): θ_k minimises
-Σ_j λ^{k−j}(y_j − φ_jᵀθ)² + a quadratic in θ weighted by R₀.
+exponential forgetting whose forgotten information is replaced by the prior's, (1 − λ)R₀ per
+step (Kulhavý & Zarrop, Int. J. Control 1993, "stabilised forgetting"). The estimates:
 
-Bounds on the covariance P_k = R_k⁻¹ (by induction on R_k; |φ̃| is |D φ| with D = √P₀):
+* force law (the prior's mean θ₀, the initial estimate, is part of what is mixed in):
+      θ_k = θ_{k−1} + R_k⁻¹ [φ_k (y_k − φ_kᵀθ_{k−1}) + (1 − λ) R₀ (θ₀ − θ_{k−1})],
+  i.e. R_kθ_k = λR_{k−1}θ_{k−1} + (1 − λ)R₀θ₀ + φ_k y_k: θ_k is the weighted ridge regression
+  (R₀ + Σ_j λ^{k−j}φ_jφ_jᵀ)⁻¹(R₀θ₀ + Σ_j λ^{k−j}φ_j y_j). An entry the data do not excite
+  (K̂d while ṡ ≈ 0) therefore returns to its prior over the memory time instead of random-
+  walking with the noise;
+* kinematic law (the arm's parameters are constant: no pull towards the prior, so what a
+  motion taught is kept while the arm is at rest):
+      θ_k = θ_{k−1} + R_k⁻¹ Y_kᵀ (ẋ_k − Y_k θ_{k−1});
 
-    P₀ ⪰ P_k ⪰ (R₀ + φ̄² D⁻¹D⁻¹/(1 − λ))⁻¹  — in the scaled coordinates P̃ = D⁻¹PD⁻¹:
+each followed by the box projection.
+
+Bounds on the covariance P_k = R_k⁻¹ (by induction on R_k), in the scaled coordinates
+P̃ = D⁻¹PD⁻¹, D = √P₀, φ̃ = Dφ:
+
     I ⪰ P̃_k ⪰ I / (1 + max|φ̃|²/(1 − λ)).
 
 So there is no wind-up: without excitation R_k → R₀ and P_k → P₀ from below, never above
-(plain forgetting would grow P as λ^{−k}); and no blow-up of the gain towards 0: under
-excitation P_k stays above the lower bound, so the law keeps tracking. Without excitation
-(φ = 0) or with a consistent reading (y = φᵀθ) the estimate does not move at all.
+(plain forgetting would grow P as λ^{−k}); and the gain does not vanish: under excitation P_k
+stays above the lower bound, so the law keeps tracking. Without excitation (φ = 0) the
+kinematic estimate does not move at all, and the force estimate only relaxes towards θ₀.
 
-Stability (the standard RLS result, here with the floor): for consistent data y = φᵀθ*, with
-θ̃ = θ − θ* and V_k = θ̃_kᵀR_kθ̃_k, R_kθ̃_k = M θ̃_{k−1} with M = λR_{k−1} + (1 − λ)R₀ ⪯ R_k, so
+Stability (the standard RLS results, with the floor), for consistent data y = φᵀθ* and
+θ̃ = θ − θ*:
 
-    V_k = θ̃_{k−1}ᵀ M R_k⁻¹ M θ̃_{k−1} ≤ θ̃_{k−1}ᵀ M θ̃_{k−1} ≤ λV_{k−1} + (1 − λ)θ̃_{k−1}ᵀR₀θ̃_{k−1}
-        ≤ V_{k−1}                                               (R₀ ⪯ R_{k−1}),
+* force law: R_kθ̃_k = λR_{k−1}θ̃_{k−1} + (1 − λ)R₀(θ₀ − θ*), and R_0θ̃_0 = R₀(θ₀ − θ*), so
+  R_kθ̃_k = R₀θ̃_0 for every k: θ̃_k = P_kP₀⁻¹θ̃_0 ⪯ θ̃_0 in the R₀-norm, and
+  V_k = θ̃_kᵀR_kθ̃_k = θ̃_0ᵀR₀P_kR₀θ̃_0 ≤ V_0, shrinking as information accumulates in each
+  direction (θ̃ → 0 in the excited directions under persistent excitation);
+* kinematic law: R_kθ̃_k = Mθ̃_{k−1}, M = λR_{k−1} + (1 − λ)R₀ ⪯ R_k, so
+  V_k = θ̃_{k−1}ᵀMR_k⁻¹Mθ̃_{k−1} ≤ θ̃_{k−1}ᵀMθ̃_{k−1} ≤ V_{k−1} (R₀ ⪯ R_{k−1}), strictly when
+  Y_k excites θ̃_{k−1}.
 
-with strict decrease as soon as φ_k excites θ̃_{k−1}; θ̃ → 0 under persistent excitation. The
-box projection (a clip of each entry) keeps the estimates in their positive ranges; it is the
-R-metric projection only when R is diagonal, so the decrease of V is proved for the
-unprojected update, and the clip is the safeguard.
+The box projection (a clip of each entry) keeps the estimates in their positive ranges; it is
+the R-metric projection only when R is diagonal, so the results above are for the unprojected
+update, and the clip is the safeguard.
 
 Covariance reset (force law only): a prediction error |e| > max(RESET_MIN_N,
 RESET_FRACTION·|F|) means the contact changed (a stiffness jump, a new surface) and the old
-information is wrong: R is set back to R₀ (P = P₀, the bound above) before the step, so the
-new contact is identified in a few steps instead of over the memory time. Setting R to
-R₀ ⪯ R never increases V, so the argument above is unchanged.
+information is wrong: before the step R is set back to R₀ (P = P₀, the bound above) and the
+prior's mean to the current estimate, so the new contact is identified in a few steps instead
+of over the memory time. Lowering R to R₀ ⪯ R never increases V.
 
-Numerics: the recursion is run in the scaled coordinates θ̃ = D⁻¹θ, φ̃ = Dφ, where R̃₀ = I and
-R̃ ⪰ I: the m×m solve is a Cholesky factorisation of a matrix with eigenvalues ≥ 1. Uses
-``gains.p0`` (P₀, per entry) and ``gains.memory_s`` (T).
+Numerics: the recursion is run in the scaled coordinates, where R̃₀ = I and R̃ ⪰ I: the m × m
+solve is a Cholesky factorisation of a matrix with eigenvalues ≥ 1. Uses ``gains.p0`` (P₀, per
+entry) and ``gains.memory_s`` (T).
 """
 
 from __future__ import annotations
@@ -178,7 +191,7 @@ class _Rls:
 
 
 class RlsForce(_Rls, ForceLaw):
-    """Ŵ by RLS with regularised forgetting and covariance reset (module docstring)."""
+    """Ŵ by RLS with stabilised forgetting and covariance reset (module docstring)."""
 
     name = "rls"
 
@@ -195,7 +208,8 @@ class RlsForce(_Rls, ForceLaw):
 
 
 class RlsParams(_Rls, ParamLaw):
-    """p̂ by RLS with regularised forgetting (module docstring; no reset)."""
+    """p̂ by RLS with the covariance floor, no pull towards the prior (module docstring; no
+    reset)."""
 
     name = "rls"
 
