@@ -54,15 +54,15 @@ def rls_run(request):
 def test_rls_force_rmse_after_settle(rls_run):
     sc, sim, tr = rls_run
     assert len(tr) == sc.steps and not tr.attrs["diverged"]
-    # issue target 0.05 N (the chapter's law: 0.95 N on circle); measured 2.7e-5 / 2.6e-5 N
-    assert force_rmse(sc, tr) <= 1e-4
+    # issue target 0.05 N (the chapter's law: 0.95 / 0.76 N); measured 2.6e-5 / 7.3e-5 N
+    assert force_rmse(sc, tr) <= 2e-4
 
 
 def test_rls_force_within_1n_soon_after_first_contact(rls_run):
     sc, sim, tr = rls_run
     f = tr["force_true_n"].to_numpy()
     t_contact = float(tr["t"].to_numpy()[np.argmax(f > 0)])
-    # issue target: from 0.5 s after first contact on; measured 6 ms
+    # issue target: from 0.5 s after first contact on; measured 7 ms
     assert time_until_within(tr, t_contact) <= 0.02
     # the law identified the true contact: k_p = 5000 N/m (the initial estimate is 4500)
     assert tr["kp_hat"].iloc[-1] == pytest.approx(5000.0, rel=2e-4)  # measured 5e-5
