@@ -89,3 +89,23 @@ def test_default_belief_is_the_truth():
     sc = scenario_from_dict(circle())
     assert sc.surface.point_estimate is None
     np.testing.assert_array_equal(sc.surface.believed_point, sc.surface.point)
+
+
+@pytest.mark.parametrize("law", ["chapter", "normalized", "rls"])
+def test_offset_estimation_adds_the_third_entry(law):
+    """Ŵ = [K̂p, K̂d, kδ] with prior kδ = 0, Γ₃ = Γ₁[0]·(0.05 m)², P₀₃ = p₀[0]·(0.05 m)², and
+    |δ̂| = |kδ/K̂p| clipped to 0.1 m (controller module constants)."""
+    d = circle()
+    d["controller"].update(adaptation=law, estimate_surface_offset=True)
+    ctl = Controller.from_scenario(scenario_from_dict(d))
+    fl = ctl.force_law
+    np.testing.assert_array_equal(fl.W, [4500.0, 15.0, 0.0])
+    np.testing.assert_allclose(fl.gamma, [5000.0, 3000.0, 5000.0 * 0.0025])
+    np.testing.assert_allclose(fl.p0, [1e9, 1e4, 1e9 * 0.0025])
+    np.testing.assert_allclose([fl.lo[2], fl.hi[2]], [-1e5, 1e5])
+    assert ctl.offset_hat == 0.0
+    fl.W[2] = -4500.0 * 0.02
+    assert ctl.offset_hat == pytest.approx(-0.02)
+    fl.W[:] = [100.0, 15.0, 1e5]
+    assert ctl.offset_hat == 0.1
+    assert type(fl).name == law and ctl.param_law.a.shape == (ctl.robot.n_params,)
