@@ -14,7 +14,9 @@ SPEC_COLUMNS = (
     ["t"] + [f"theta_{i}" for i in range(1, 8)] + [f"dtheta_{i}" for i in range(1, 8)]
     + ["x", "y", "z", "x_d", "y_d", "z_d", "ori_err_rad", "force_n", "force_true_n", "force_d_n",
        "kp_hat", "kd_hat", "a_hat_1", "a_hat_2", "a_hat_3", "a_hat_4", "eq_residual",
-       "box_violation", "angle_violation", "velocity_violation", "status", "fallback",
+       "box_violation", "angle_violation", "velocity_violation",
+       "qdot_norm", "qdot_track_err",  # issue 12: measured joint speed and its distance to ω
+       "status", "fallback",
        "adapt_skipped", "contact_state", "solve_us", "step_us"]
 )
 
@@ -94,3 +96,18 @@ def test_controller_in_a_users_loop_matches_simulate():
         plant.step(ctl.step(s), sc.dt)
     th = [f"theta_{i}" for i in range(1, 8)]
     np.testing.assert_array_equal(np.array(thetas), ref[th].to_numpy())
+
+
+def test_measured_velocity_columns():
+    """Kinematic plant: θ̇_k = ω_{k−1}, so qdot_norm_k = ‖ω_{k−1}‖ and qdot_track_err = 0.
+    MuJoCo plant: the servo lags the command (qdot_track_err > 0) and velocity_violation is
+    computed on the measured θ̇."""
+    tr = forceqp.simulate("circle", solver="reference", duration=0.2)
+    w = tr[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    expected = np.r_[0.0, np.linalg.norm(w[:-1], axis=1)]
+    np.testing.assert_allclose(tr["qdot_norm"].to_numpy(), expected, rtol=1e-12, atol=1e-15)
+    assert (tr["qdot_track_err"] == 0.0).all()
+    mj = forceqp.simulate("circle-mujoco", solver="reference", duration=0.2)
+    assert mj["qdot_track_err"].max() > 1e-6
+    wm = mj[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    assert not np.allclose(mj["qdot_norm"].to_numpy()[1:], np.linalg.norm(wm[:-1], axis=1))

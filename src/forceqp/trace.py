@@ -18,7 +18,8 @@ def columns(n: int = 7, n_params: int = 4) -> tuple[str, ...]:
         + ("x", "y", "z", "x_d", "y_d", "z_d", "ori_err_rad", "force_n", "force_true_n", "force_d_n",
            "kp_hat", "kd_hat")
         + tuple(f"a_hat_{i}" for i in range(1, n_params + 1))
-        + ("eq_residual", "box_violation", "angle_violation", "velocity_violation", "status",
+        + ("eq_residual", "box_violation", "angle_violation", "velocity_violation", "qdot_norm",
+           "qdot_track_err", "status",
            "fallback", "adapt_skipped", "contact_state", "solve_us", "step_us")
     )
 
@@ -38,7 +39,8 @@ STATUS_CODE = {s: i for i, s in enumerate(STATUS_NAMES)}
 
 @njit(cache=True)
 def record_row(row, n, n_params, t, theta, omega, x, x_d, ori, f_meas, f_true, fd, kp, kd, p_hat,
-               eqr, boxv, angle_v, vel_v, status, fallback, skipped, contact_state, solve_us):
+               eqr, boxv, angle_v, vel_v, qdot_norm, qdot_err, status, fallback, skipped,
+               contact_state, solve_us):
     """Write one row in the order of :func:`columns` (n, n_params); step_us is left to the caller."""
     row[0] = t
     for i in range(n):
@@ -62,11 +64,13 @@ def record_row(row, n, n_params, t, theta, omega, x, x_d, ori, f_meas, f_true, f
     row[o + 1] = boxv
     row[o + 2] = angle_v
     row[o + 3] = vel_v
-    row[o + 4] = status
-    row[o + 5] = fallback
-    row[o + 6] = skipped
-    row[o + 7] = contact_state
-    row[o + 8] = solve_us
+    row[o + 4] = qdot_norm
+    row[o + 5] = qdot_err
+    row[o + 6] = status
+    row[o + 7] = fallback
+    row[o + 8] = skipped
+    row[o + 9] = contact_state
+    row[o + 10] = solve_us
 
 
 class TraceBuffer:

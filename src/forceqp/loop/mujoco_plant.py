@@ -122,6 +122,8 @@ class MujocoPlant(Plant):
             the world-side faults (a time of −1 means never), as in :class:`~forceqp.contact.Surface`.
     """
 
+    measures_velocity = True
+
     def __init__(self, model: pin.Model, geometry: mm.PlantGeometry, sensor: ForceSensor,
                  contact_loss_time: float = -1.0, contact_loss_distance: float = 0.05,
                  stiffness_jump_time: float = -1.0, stiffness_jump_factor: float = 4.0) -> None:

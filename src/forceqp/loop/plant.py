@@ -43,9 +43,13 @@ class Plant(ABC):
 
     Attributes:
         n: number of joints the plant expects in a command.
+        measures_velocity: True when ``Sensed.dtheta`` is a measurement (a physics plant) rather
+            than the last command held (the kinematic plant); the trace's velocity_violation
+            then checks the measured θ̇.
     """
 
     n: int
+    measures_velocity: bool = False
 
     @abstractmethod
     def reset(self, theta0: np.ndarray, dtheta0: np.ndarray | None = None) -> None:

@@ -31,6 +31,18 @@ Observer = Callable[[int, Any, StepSolution, np.ndarray, int], None]
 
 
 @njit(cache=True)
+def _velocity_reading(dtheta, omega_prev):
+    """(‖θ̇‖, max_i |θ̇_i − ω_prev,i|): the measured joint speed and how far it is from the last
+    command (0 on the kinematic plant, whose θ̇ is the command)."""
+    acc = 0.0
+    err = 0.0
+    for i in range(dtheta.shape[0]):
+        acc += dtheta[i] * dtheta[i]
+        err = max(err, abs(dtheta[i] - omega_prev[i]))
+    return np.sqrt(acc), err
+
+
+@njit(cache=True)
 def _violation(v, lo, hi):
     """max(0, lo − v, v − hi)∞."""
     out = 0.0
@@ -53,6 +65,8 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
     data = trace.data if trace is not None else None
     step_col = trace.step_us if trace is not None else 0
     n_params = controller.robot.n_params
+    measured = plant.measures_velocity  # velocity_violation on the measured θ̇, else on ω
+    omega_prev = np.zeros(n)
     setup_ns = 0
     for k in range(steps):
         t0 = time.perf_counter_ns()
@@ -61,13 +75,14 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
         sol = controller.solution
         setup_ns += sol.setup_ns
         if data is not None:
+            qdot_norm, qdot_err = _velocity_reading(s.dtheta, omega_prev)
             record_row(data[k], n, n_params, s.t, s.theta, omega, s.x, controller.x_d,
                        controller.orientation_error, s.force, s.force_true, controller.force_d,
                        controller.force_law.W[0], controller.force_law.W[1], controller.params_hat,
                        controller.eq_residual, controller.box_violation,
                        _violation(s.theta, lim.theta_min, lim.theta_max),
-                       _violation(omega, lim.dtheta_min, lim.dtheta_max),
-                       STATUS_CODE[sol.status.value], controller.fell_back,
+                       _violation(s.dtheta if measured else omega, lim.dtheta_min, lim.dtheta_max),
+                       qdot_norm, qdot_err, STATUS_CODE[sol.status.value], controller.fell_back,
                        controller.adapt_skipped, controller.recovery.state, sol.solve_ns * 1e-3)
             data[k, step_col] = (time.perf_counter_ns() - t0) * 1e-3
             if observer is not None:  # measurement, outside the timed step
@@ -75,6 +90,7 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
             trace.rows = k + 1
             if progress is not None and (k % progress_every == 0 or k == steps - 1):
                 progress(k + 1, steps)
+        omega_prev[:] = omega
         if not plant.step(omega, dt):
             return k + 1, True, setup_ns
     return steps, False, setup_ns
