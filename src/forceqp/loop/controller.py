@@ -138,6 +138,7 @@ class Controller:
         self.param_law: ParamLaw
         n = robot.n
         self._Y = np.zeros((3, robot.n_params))
+        self._own = Sensed(robot.n)  # the reading of step(theta, dtheta, force)
         self._J = np.zeros((rows, n))
         self.lb, self.ub = np.zeros(n), np.zeros(n)
         self.x_d, self.xdot_d = np.zeros(3), np.zeros(3)
@@ -246,8 +247,49 @@ class Controller:
         return self.param_law.a
 
     # -- one control period ---------------------------------------------------------------
-    def step(self, s: Sensed) -> np.ndarray:
-        """ω_k for the reading ``s`` (module docstring); a view valid until the next step."""
+    def step(self, s: Sensed | np.ndarray, dtheta: np.ndarray | None = None,
+             force: float | None = None, *, x: np.ndarray | None = None,
+             xdot: np.ndarray | None = None, rotation: np.ndarray | None = None) -> np.ndarray:
+        """ω_k for one reading (module docstring); a view valid until the next step.
+
+        Either a plant's :class:`Sensed` reading, or, in a user's own loop, the joint angles θ
+        (rad), joint velocities θ̇ (rad/s) and the force sensor's normal reading (N):
+        ``omega = controller.step(theta, dtheta, force)``. The tool's position, velocity and
+        rotation may be passed too (``x``, ``xdot``, ``rotation``, e.g. from an external
+        measurement); otherwise they are the controller's own model of the arm with the current
+        estimate p̂: x = x(θ, p̂), ẋ = J_pos(θ, p̂) θ̇ = Y(θ, θ̇) p̂, R = R(θ).
+        """
+        if not isinstance(s, Sensed):
+            s = self._reading(s, dtheta, force, x, xdot, rotation)
+        return self._step(s)
+
+    def _reading(self, theta, dtheta, force, x, xdot, rotation) -> Sensed:
+        """Fill the controller's own :class:`Sensed` from a user's measurements (checked)."""
+        r, n, robot = self._own, self.n, self.robot
+        for name, v in (("theta", theta), ("dtheta", dtheta)):
+            if v is None or np.shape(v) != (n,):
+                raise ValueError(f"{name} must have {n} entries (one per joint), got shape {np.shape(v)}")
+        r.theta[:] = theta
+        r.dtheta[:] = dtheta
+        if not (np.isfinite(r.theta).all() and np.isfinite(r.dtheta).all()):
+            raise ValueError("theta and dtheta must be finite (a NaN force reading is allowed: "
+                             "the adaptation then skips the step)")
+        r.force = math.nan if force is None else float(force)
+        r.force_true = math.nan
+        r.t = self._k * self.dt
+        robot.update(r.theta)
+        if x is None:
+            robot.position_at(self.param_law.a, r.x)
+        else:
+            r.x[:] = x
+        r.R[:] = robot.rotation() if rotation is None else rotation
+        if xdot is None:
+            np.dot(robot.regressor(r.dtheta, self._Y), self.param_law.a, out=r.xdot)
+        else:
+            r.xdot[:] = xdot
+        return r
+
+    def _step(self, s: Sensed) -> np.ndarray:
         ct, robot, ref, dt = self.config, self.robot, self.reference, self.dt
         t = self._k * dt
         self._k += 1

@@ -1,0 +1,62 @@
+"""The controller in a user's own loop (README, "The controller in your loop"): the README's
+example, run as written, gives the trace of forceqp.simulate on the same scenario."""
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import forceqp
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def readme_example() -> str:
+    text = README.read_text(encoding="utf-8")
+    m = re.search(r"<!-- user-loop -->\s*```python\n(.*?)```", text, re.S)
+    assert m, "README has no user-loop example"
+    return m.group(1)
+
+
+def test_readme_user_loop_matches_simulate():
+    ns: dict = {}
+    exec(compile(readme_example(), "README user-loop", "exec"), ns)  # noqa: S102 - our own README
+    thetas, omegas = np.array(ns["thetas"]), np.array(ns["omegas"])
+    sc = ns["scenario"]
+    ref = forceqp.simulate(sc, solver="reference")
+    th = [f"theta_{i}" for i in range(1, 8)]
+    w = [f"dtheta_{i}" for i in range(1, 8)]
+    assert thetas.shape == (sc.steps, 7)
+    np.testing.assert_allclose(thetas, ref[th].to_numpy(), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(omegas, ref[w].to_numpy(), rtol=0, atol=1e-9)
+    assert ref["force_true_n"].max() > 10.0  # the run made contact
+
+
+def test_user_loop_input_is_checked():
+    sc = forceqp.load_scenario("circle")
+    ctl = forceqp.Controller.from_scenario(sc, solver="reference")
+    ctl.reset(sc.robot.theta0)
+    with pytest.raises(ValueError, match="7 entries"):
+        ctl.step(np.zeros(6), np.zeros(7), 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        ctl.step(np.full(7, np.nan), np.zeros(7), 0.0)
+    # a NaN force reading is a recorded skip of the adaptation, not an error
+    omega = ctl.step(sc.robot.theta0.astype(float), np.zeros(7), float("nan"))
+    assert np.isfinite(omega).all() and ctl.adapt_skipped == 1
+
+
+def test_given_pose_is_used():
+    """x, xdot, rotation passed by the user replace the controller's own model of the arm."""
+    sc = forceqp.load_scenario("circle")
+    a = forceqp.Controller.from_scenario(sc, solver="reference")
+    b = forceqp.Controller.from_scenario(sc, solver="reference")
+    th = sc.robot.theta0.astype(float)
+    a.reset(th)
+    b.reset(th)
+    wa = a.step(th, np.zeros(7), 0.0).copy()
+    wb = b.step(th, np.zeros(7), 0.0, x=np.array([-0.1, -0.6, 0.2]), xdot=np.zeros(3),
+                rotation=np.eye(3)).copy()
+    assert np.abs(wa - wb).max() > 1e-3
+    assert dataclasses.is_dataclass(sc)
