@@ -1,0 +1,102 @@
+"""The ``reference`` backend: the exact, certified solver of the step QP (3.10).
+
+    min ½ xᵀ P x + qᵀ x   s.t.   A x = b,   lb ≤ x ≤ ub                        (3.10)
+
+with P = diag(d), d > 0, A of m rows (possibly rank deficient) and a box that may be infinite
+per entry. Per step (:mod:`.step`): the dual semismooth Newton method on λ (:mod:`.dual_newton`),
+warm-started from the previous step's λ, certified by the KKT certificate
+(:mod:`.certificate`); when the equality misses the box, the least-squares compromise
+(:mod:`.least_squares`). Every call is checked by :mod:`forceqp.solvers.check` (the
+structure here, the values inside the compiled step).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import qpsolvers
+
+from ..base import Backend, StepSolution, Status
+from ..check import VALUE_MESSAGES, invalid_problem, structure_defect
+from .step import solve_step
+from .workspace import (INFEASIBLE, INVALID, NOT_CONVERGED, SOLVED, Workspace, X, Y, Z, forget,
+                        make_workspace)
+
+assert (X + 1, Y + 1) == (Y, Z), "the answer rows X, Y, Z are copied out as one block"
+
+#: kernel code → Status (the one status vocabulary at the Python boundary)
+STATUS = {SOLVED: Status.OPTIMAL, INFEASIBLE: Status.INFEASIBLE, NOT_CONVERGED: Status.INACCURATE}
+
+
+class ReferenceBackend(Backend):
+    """Exact solver of (3.10): dual semismooth Newton with exact line search, warm-started.
+
+    Per step: ``optimal`` only when the KKT certificate of this step's problem holds
+    (:func:`.certificate.certified`: dual residuals within ``cert_tol`` + their rounding
+    floor, ‖A x − b‖∞ within ``cert_tol`` + its rounding floor and the profile's check
+    tolerance); otherwise the least-squares compromise, ``infeasible`` when its stage-1
+    residual exceeds ``feas_tol``, else ``inaccurate``.
+
+    Settings:
+        tol: relative stopping tolerance of the Newton iteration on ‖A x − b‖∞.
+        cert_tol: absolute KKT tolerance under which a solution is called optimal.
+        feas_tol: stage-1 residual ‖A x₁ − b‖∞ above which the step is infeasible.
+        max_iter: Newton iteration limit (per stage).
+        warm_start: start from the previous step's λ.
+
+    ``info`` carries ``fallback`` (True when the least-squares stage ran), ``kkt`` (the
+    certificate's max) and, after the least-squares stage, ``stage1_residual``.
+    """
+
+    name = "reference"
+    is_qp_solver = True
+    SETTINGS = {"tol": 1e-13, "cert_tol": 1e-10, "feas_tol": 1e-9, "max_iter": 50, "warm_start": True}
+
+    def __init__(self, profile: str = "default", **settings: Any) -> None:
+        super().__init__(profile, **settings)
+        self._ws: Workspace | None = None
+        self._shape: tuple[int, int] | None = None
+
+    def reset(self) -> None:
+        """Forget the warm start (λ, the stage-1 working set, the infeasible flag)."""
+        if self._ws is not None:
+            forget(self._ws)
+
+    def _workspace(self, m: int, n: int) -> Workspace:
+        s = self.settings
+        self._ws = make_workspace(m, n, max_iter=int(s["max_iter"]), tol=float(s["tol"]),
+                                  cert_tol=float(s["cert_tol"]), feas_tol=float(s["feas_tol"]),
+                                  check_tol=float(self.check_tol), warm_start=bool(s["warm_start"]))
+        self._shape = (m, n)
+        return self._ws
+
+    def solve(self, problem: qpsolvers.Problem) -> StepSolution:
+        """Solve (3.10) exactly, or return the least-squares compromise (class docstring)."""
+        t0 = time.perf_counter_ns()
+        msg = structure_defect(problem)
+        if msg is not None:
+            return invalid_problem(problem, msg)
+        A = problem.A
+        m, n = A.shape
+        setup = 0
+        ws = self._ws
+        if self._shape != (m, n):
+            ws = self._workspace(m, n)
+            setup = time.perf_counter_ns() - t0
+        t1 = time.perf_counter_ns()
+        code = solve_step(problem.P, problem.q, A, problem.b, problem.lb, problem.ub,
+                          ws.vec, ws.mat, ws.rec)
+        ns = time.perf_counter_ns() - t1
+        rec = ws.rec[0]
+        if code == INVALID:
+            return invalid_problem(problem, VALUE_MESSAGES[int(rec["defect"])])
+        out = ws.vec[X:Z + 1].copy()  # rows X, Y, Z: the answer, owned by the caller
+        if rec["fallback"]:
+            info = {"fallback": True, "kkt": float(rec["kkt"]),
+                    "stage1_residual": float(rec["stage1_residual"])}
+        else:
+            info = {"fallback": False, "kkt": float(rec["kkt"])}
+        return StepSolution(out[0, :n], STATUS[code], int(rec["iterations"]), out[1, :m],
+                            out[2, :n], ns, setup, info)
+

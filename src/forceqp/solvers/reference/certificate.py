@@ -1,0 +1,129 @@
+"""The one KKT certificate of the step QP (3.10), compiled, and the rule that calls a step optimal.
+
+At (x, y, z_box), in the convention P x + q + Aᵀy + z_box = 0 (see :mod:`forceqp.solvers.base`)
+with P = diag(d), the residuals are (∞-norms)
+
+- stationarity ‖P x + q + Aᵀy + z_box‖,
+- primal_eq ‖A x − b‖,
+- primal_box max(0, lb − x, x − ub),
+- complementarity max_i |z_i|·min(1, δ_i), δ_i the distance of x_i to the bound that the sign
+  of z_i declares active (ub_i for z_i > 0, lb_i for z_i < 0; ∞ when that bound is infinite),
+- dual_sign max_i |z_i| where the sign of z_i names an infinite bound.
+
+:func:`kkt_residuals` computes them in one pass, with two rounding floors: the dual floor
+64 ε maxᵢ(|d_i x_i| + |q_i| + Σ_k |A_ki y_k|), the rounding of the stationarity sum, and the
+primal floor 64 ε (‖b‖∞ + max_k Σ_i |A_ki x_i|), the rounding of A x − b. A step is
+certified optimal (:func:`certified`) when the dual parts are within cert_tol + dual floor and
+the primal parts within cert_tol + primal floor and, in any case, within the profile's
+check tolerance: huge multipliers (b near the boundary of A·box) raise the dual floor, never
+the tolerance on A x = b.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import qpsolvers
+from numba import njit
+
+EPS64 = 64.0 * 2.220446049250313e-16
+
+#: names of the entries of ``parts`` (the order :func:`kkt_residuals` writes them in)
+PARTS = ("stationarity", "primal_eq", "primal_box", "complementarity", "dual_sign")
+
+
+@njit(cache=True, error_model="numpy")
+def kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts):
+    """parts[:5] ← the residuals of :data:`PARTS` at (x, y, z); returns (max, dual floor,
+    primal floor) (module docstring)."""
+    m, n = A.shape
+    stat = 0.0
+    box = 0.0
+    comp = 0.0
+    sign = 0.0
+    dscale = 0.0
+    for i in range(n):
+        xi = x[i]
+        dx = d[i] * xi
+        acc = dx + q[i] + z[i]
+        mag = abs(dx) + abs(q[i])
+        for k in range(m):
+            t = A[k, i] * y[k]
+            acc += t
+            mag += abs(t)
+        dscale = max(dscale, mag)
+        stat = max(stat, abs(acc))
+        box = max(box, lb[i] - xi, xi - ub[i])
+        zi = z[i]
+        if zi > 0.0:
+            if ub[i] == np.inf:
+                sign = max(sign, zi)
+                comp = max(comp, zi)
+            else:
+                comp = max(comp, zi * min(1.0, abs(ub[i] - xi)))
+        elif zi < 0.0:
+            if lb[i] == -np.inf:
+                sign = max(sign, -zi)
+                comp = max(comp, -zi)
+            else:
+                comp = max(comp, -zi * min(1.0, abs(xi - lb[i])))
+    eq = 0.0
+    pscale = 0.0
+    for k in range(m):
+        acc = -b[k]
+        mag = abs(b[k])
+        for i in range(n):
+            t = A[k, i] * x[i]
+            acc += t
+            mag += abs(t)
+        eq = max(eq, abs(acc))
+        pscale = max(pscale, mag)
+    parts[0] = stat
+    parts[1] = eq
+    parts[2] = box
+    parts[3] = comp
+    parts[4] = sign
+    worst = max(stat, eq, box, comp, sign)
+    return worst, EPS64 * dscale, EPS64 * pscale
+
+
+@njit(cache=True, error_model="numpy")
+def certified(parts, dual_floor, primal_floor, cert_tol, check_tol):
+    """The rule of ``optimal``: dual parts ≤ cert_tol + dual floor; ‖A x − b‖∞ ≤ cert_tol +
+    primal floor; box violation ≤ cert_tol; both primal parts ≤ check_tol."""
+    dual = max(parts[0], parts[3], parts[4])
+    if not dual <= cert_tol + dual_floor:
+        return False
+    if not parts[1] <= min(cert_tol + primal_floor, check_tol):
+        return False
+    return parts[2] <= min(cert_tol, check_tol)
+
+
+def kkt_certificate(problem: qpsolvers.Problem, x: np.ndarray, y: np.ndarray | None,
+                    z_box: np.ndarray | None) -> dict[str, float]:
+    """The residuals of :data:`PARTS` of (3.10) at (x, y, z_box), and their ``max``.
+
+    P must be diagonal (the step problem's); a missing y (no equality rows), z_box, A or
+    bound counts as zeros / no rows / ±∞. Raises ValueError for a non-diagonal P.
+    """
+    P = problem.P.toarray() if hasattr(problem.P, "toarray") else np.asarray(problem.P, dtype=float)
+    d = np.ascontiguousarray(np.diagonal(P), dtype=float)
+    if np.count_nonzero(P - np.diag(d)):
+        raise ValueError("kkt_certificate needs the step problem's diagonal P")
+    x = np.ascontiguousarray(x, dtype=float)
+    n = x.shape[0]
+    q = np.zeros(n) if problem.q is None else np.ascontiguousarray(problem.q, dtype=float)
+    if problem.A is None:
+        A, b = np.zeros((0, n)), np.zeros(0)
+    else:
+        A = np.ascontiguousarray(problem.A, dtype=float).reshape(-1, n)
+        b = np.ascontiguousarray(problem.b, dtype=float).reshape(-1)
+    m = A.shape[0]
+    y = np.zeros(m) if y is None else np.ascontiguousarray(y, dtype=float)
+    z = np.zeros(n) if z_box is None else np.ascontiguousarray(z_box, dtype=float)
+    lb = np.full(n, -np.inf) if problem.lb is None else np.ascontiguousarray(problem.lb, dtype=float)
+    ub = np.full(n, np.inf) if problem.ub is None else np.ascontiguousarray(problem.ub, dtype=float)
+    parts = np.zeros(len(PARTS))
+    worst, _, _ = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
+    out = {name: float(v) for name, v in zip(PARTS, parts)}
+    out["max"] = float(worst)
+    return out

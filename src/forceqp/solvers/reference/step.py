@@ -1,0 +1,163 @@
+"""One control step of the reference backend, compiled: the order in which the stages run.
+
+0. The previous step was infeasible (and warm starts are on): stage 1 first, from the
+   previous working set (infeasible steps come in runs with a slowly moving working set);
+   ‖A x₁ − b‖∞ > feas_tol → ``infeasible``, the compromise is returned, no Newton needed.
+1. Dual Newton (:mod:`.dual_newton`) from the previous λ (warm) or 0; ``optimal`` when the
+   certificate holds (:func:`.certificate.certified`).
+2. Otherwise stage 1 of the compromise decides (unless 0. did): ‖A x₁ − b‖∞ > feas_tol →
+   ``infeasible``, the compromise (stage 2 from x₁) is returned.
+3. Feasible (or stage 1 undecided): Newton cold from λ = 0 (if 1. was warm), then the
+   proximal variant; last resort the compromise, ``optimal`` only if it passes the
+   certificate of the original problem, else ``inaccurate``.
+
+Whatever the previous problem was, ``optimal`` is only returned with the certificate of this
+problem; a warm start that fails is retried cold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..check import residuals, value_defect
+from .certificate import certified, kkt_residuals
+from .dual_newton import dual_newton, prox_newton
+from .least_squares import bvls, stage2
+from .workspace import (DIAG, INFEASIBLE, INVALID, KKT_PARTS, LAM, N_INT, NOT_CONVERGED,
+                        PATTERN, PRIMAL_U, SOLVED, STAGE1_X, X, Y, Z)
+
+
+@njit(cache=True, error_model="numpy")
+def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
+    """y ← λ, z ← P(u − x); the certificate into vec[KKT_PARTS] and r.kkt; True if certified."""
+    m, n = A.shape
+    for k in range(m):
+        y[k] = lam[k]
+    for i in range(n):
+        z[i] = d[i] * (u[i] - x[i])
+    parts = vec[KKT_PARTS]
+    worst, dual_floor, primal_floor = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
+    r.kkt = worst
+    return certified(parts, dual_floor, primal_floor, r.cert_tol, r.check_tol)
+
+
+@njit(cache=True, error_model="numpy")
+def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
+    """One step (module docstring) with the settings of rec[0]; the answer in vec[X], vec[Y],
+    vec[Z], the report in rec[0]. Returns SOLVED (optimal), INFEASIBLE, NOT_CONVERGED
+    (inaccurate) or INVALID (rec[0].defect: the code of
+    :func:`forceqp.solvers.check.value_defect`)."""
+    r = rec[0]
+    m, n = A.shape
+    x = vec[X]
+    y = vec[Y]
+    z = vec[Z]
+    r.iterations = 0
+    r.stage1_residual = 0.0
+    r.kkt = 0.0
+    r.fallback = False
+    defect = value_defect(P, q, A, b, lb, ub)
+    r.defect = defect
+    if defect != 0:
+        for i in range(n):
+            x[i] = 0.0
+            z[i] = 0.0
+        for k in range(m):
+            y[k] = 0.0
+        r.after_infeasible = False
+        return INVALID
+    lam = vec[LAM]
+    d = vec[DIAG]
+    u = vec[PRIMAL_U]
+    x1 = vec[STAGE1_X]
+    pat = vec[PATTERN]
+    maxit = r.max_iter
+    warm = r.warm_start
+    for i in range(n):
+        d[i] = P[i, i]
+    bn = 0.0
+    for k in range(m):
+        bn = max(bn, abs(b[k]))
+    tol = r.tol * (1.0 + bn)
+    if not warm:
+        for k in range(m):
+            lam[k] = 0.0
+        r.after_infeasible = False
+    it = 0
+    it1 = 0
+    r1 = 0.0
+    have1 = False
+    if r.after_infeasible:
+        iw = np.empty((N_INT, n), dtype=np.int64)
+        it1 = bvls(A, b, lb, ub, x1, 20 * n + 50, pat, True, vec, mat, iw)
+        it += max(it1, 0)
+        r1 = residuals(A, b, lb, ub, x1)[0]
+        have1 = it1 >= 0
+        if have1 and r1 > r.feas_tol:
+            code, it2, r1, it1 = stage2(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, it1, pat,
+                                        vec, mat, iw)
+            for k in range(m):
+                y[k] = lam[k]
+            r.kkt = kkt_residuals(d, q, A, b, lb, ub, x, y, z, vec[KKT_PARTS])[0]
+            _report(r, it + it2, r1, True, lam, m)
+            return INFEASIBLE
+        r.after_infeasible = False
+    code, itn = dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0, vec, mat)
+    it += itn
+    if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
+        _report(r, it, r1, False, lam, m)
+        return SOLVED
+    iw = np.empty((N_INT, n), dtype=np.int64)
+    if not have1:
+        it1 = bvls(A, b, lb, ub, x1, 20 * n + 50, pat, False, vec, mat, iw)
+        it += max(it1, 0)
+        r1 = residuals(A, b, lb, ub, x1)[0]
+    if r1 <= r.feas_tol or it1 < 0:
+        # feasible (or undecided): retry cold, then the proximal variant
+        for attempt in range(2):
+            if attempt == 0 and not warm:
+                continue
+            for k in range(m):
+                lam[k] = 0.0
+            if attempt == 0:
+                code, it2 = dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0,
+                                        vec, mat)
+            else:
+                code, it2 = prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, 1e-10, 20,
+                                        vec, mat)
+            it += it2
+            if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
+                _report(r, it, r1, True, lam, m)
+                return SOLVED
+    code, it2, r1, it1 = stage2(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, it1, pat, vec, mat,
+                                iw)
+    it += it2
+    for k in range(m):
+        y[k] = lam[k]
+    parts = vec[KKT_PARTS]
+    worst, dual_floor, primal_floor = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
+    r.kkt = worst
+    status = NOT_CONVERGED
+    if r1 > r.feas_tol and it1 >= 0:
+        status = INFEASIBLE
+        r.after_infeasible = warm
+    elif certified(parts, dual_floor, primal_floor, r.cert_tol, r.check_tol):
+        status = SOLVED
+    _report(r, it, r1, True, lam, m)
+    return status
+
+
+@njit(cache=True, error_model="numpy")
+def _report(r, iterations, r1, fallback, lam, m):
+    """The report fields of the record; after the least-squares stage a non-finite λ is not
+    kept as the next warm start."""
+    r.iterations = iterations
+    r.stage1_residual = r1
+    r.fallback = fallback
+    if fallback:
+        for k in range(m):
+            if not abs(lam[k]) < np.inf:
+                for j in range(m):
+                    lam[j] = 0.0
+                break
