@@ -14,6 +14,9 @@ from forceqp.errors import SettingError
 from forceqp.problem import StepProblemBuffer, step_problem
 from forceqp.solvers import Status
 from forceqp.solvers.reference import ReferenceBackend, kkt_certificate, least_squares_in_box
+from forceqp.solvers.reference import least_squares
+from forceqp.solvers.reference.householder import minnorm_lsq
+from forceqp.solvers.reference.workspace import N_INT, make_workspace
 
 KKT_TOL = 1e-10
 
@@ -298,20 +301,19 @@ def test_certificate_detects_violations() -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# the allocation-free stage 1 (Householder QR least squares) and the fast stage 2
+# the allocation-free stage 1 (Householder QR least squares) and the closed-form stage 2
 
 
 def _stage1(pr, pat=None):
     """Run the compiled stage 1 directly (cold, or warm from the working set ``pat``)."""
-    from forceqp.solvers import reference as ref
-
     m, n = pr.A.shape
+    ws = make_workspace(m, n, max_iter=50, tol=1e-13, cert_tol=1e-10, feas_tol=1e-9,
+                        check_tol=1e-4, warm_start=True)
+    iw = np.zeros((N_INT, n), dtype=np.int64)
     x1 = np.empty(n)
-    wk = np.zeros(ref._bv_size(m, n))
-    iw = np.zeros(4 * n, dtype=np.int64)
     guess = pat is not None
     pat = np.zeros(n) if pat is None else np.asarray(pat, dtype=float).copy()
-    it = ref._bvls(pr.A, pr.b, pr.lb, pr.ub, x1, 20 * n + 50, pat, guess, wk, iw, False)
+    it = least_squares.bvls(pr.A, pr.b, pr.lb, pr.ub, x1, 20 * n + 50, pat, guess, ws.vec, ws.mat, iw)
     return x1, it, pat
 
 
@@ -325,8 +327,6 @@ def test_fast_stage1_matches_lsq_linear() -> None:
     the bounded least-squares minimum of scipy's lsq_linear to 1e-9 on 240 infeasible
     problems; the backend solving them in sequence (its stage 1 then starts from the previous
     problem's working set) returns the same residual, and the closed-form stage 2 serves most."""
-    from forceqp.solvers import reference as ref
-
     rng = np.random.default_rng(2024)
     be = ReferenceBackend()
     fast = 0
@@ -350,9 +350,11 @@ def test_fast_stage1_matches_lsq_linear() -> None:
         m, n = pr.A.shape
         d = np.full(n, 2.0)
         lam, xs, z = np.zeros(m), np.empty(n), np.empty(n)
-        wk = np.zeros(ref._bv_size(m, n))
-        iw = np.zeros(4 * n, dtype=np.int64)
-        if ref._stage2_fast(d, np.zeros(n), pr.A, pr.b, pr.lb, pr.ub, x1, lam, xs, z, 1e-10, wk, iw):
+        ws = make_workspace(m, n, max_iter=50, tol=1e-13, cert_tol=1e-10, feas_tol=1e-9,
+                            check_tol=1e-4, warm_start=True)
+        iw = np.zeros((N_INT, n), dtype=np.int64)
+        if least_squares.stage2_closed_form(d, np.zeros(n), pr.A, pr.b, pr.lb, pr.ub, x1, lam, xs, z,
+                                            ws.vec, ws.mat, iw):
             fast += 1
             np.testing.assert_allclose(xs, sol.x, atol=1e-9)
             pr2 = copy.copy(pr)
@@ -363,8 +365,6 @@ def test_fast_stage1_matches_lsq_linear() -> None:
 
 def test_minnorm_least_squares_kernel() -> None:
     """The QR kernel gives numpy's minimum-norm least-squares solution, full rank or not."""
-    from forceqp.solvers import reference as ref
-
     rng = np.random.default_rng(5)
     for k in range(60):
         m, n = (6, 7) if k % 2 else (3, 7)
@@ -377,10 +377,11 @@ def test_minnorm_least_squares_kernel() -> None:
             A[-1] = A[0]  # dependent rows
         r = rng.normal(size=m)
         p = np.empty(n)
-        wk = np.zeros(ref._bv_size(m, n))
-        iw = np.zeros(4 * n, dtype=np.int64)
+        ws = make_workspace(m, n, max_iter=50, tol=1e-13, cert_tol=1e-10, feas_tol=1e-9,
+                            check_tol=1e-4, warm_start=True)
+        iw = np.zeros((N_INT, n), dtype=np.int64)
         idx = np.asarray(cols, dtype=np.int64)
-        ref._minnorm_lsq(A, idx, nf, r, p, wk, iw)
+        minnorm_lsq(A, idx, nf, r, p, ws.vec, ws.mat, iw)
         want = np.linalg.lstsq(A[:, cols], r, rcond=1e-12)[0]
         np.testing.assert_allclose(p[:nf], want, atol=1e-9 * (1 + np.abs(want).max()))
 
