@@ -31,7 +31,7 @@ EPS64 = 64.0 * 2.220446049250313e-16
 PARTS = ("stationarity", "primal_eq", "primal_box", "complementarity", "dual_sign")
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts):
     """parts[:5] ← the residuals of :data:`PARTS` at (x, y, z); returns (max, dual floor,
     primal floor) (module docstring)."""
@@ -86,7 +86,7 @@ def kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts):
     return worst, EPS64 * dscale, EPS64 * pscale
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def certified(parts, dual_floor, primal_floor, cert_tol, check_tol):
     """The rule of ``optimal``: dual parts ≤ cert_tol + dual floor; ‖A x − b‖∞ ≤ cert_tol +
     primal floor; box violation ≤ cert_tol; both primal parts ≤ check_tol."""

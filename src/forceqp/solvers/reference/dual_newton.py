@@ -59,23 +59,15 @@ def primal(d, q, A, lb, ub, lam, x, u):
 def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat):
     """Solve A x(λ) − b [− (λ − λc)·sinv] = 0 by (D2) with exact line search; λ in place.
 
-    sinv = 1/σ > 0 selects the proximal dual (module docstring). Stops when the residual is
+    sinv = 1/σ > 0 selects the proximal dual (module docstring); scratch rows and slabs are
+    indexed in place (a view per call would be reference-counted). Stops when the residual is
     ≤ tol, or at the rounding floor of x(λ) (large |λ|) once the residual stalls, at the
     best λ seen. On return x = x(λ), u = u(λ). Scratch: the NEWTON_* rows and slabs.
     Returns (code, iterations): SOLVED, INFEASIBLE (dual ray) or NOT_CONVERGED.
     """
     m, n = A.shape
-    F = vec[NEWTON_F]
-    s = vec[NEWTON_S]
-    r2 = vec[NEWTON_R]
-    best_lam = vec[NEWTON_BEST]
-    w = vec[NEWTON_W]
-    v = vec[NEWTON_V]
-    brk = vec[NEWTON_BREAKS]
-    M = mat[NEWTON_M]
-    L = mat[NEWTON_L]
     for k in range(m):
-        best_lam[k] = lam[k]
+        vec[NEWTON_BEST, k] = lam[k]
     best = np.inf
     stall = 0
     rowabs = 0.0
@@ -108,7 +100,7 @@ def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat)
                 acc += A[k, i] * x[i]
             if sinv > 0.0:
                 acc -= sinv * (lam[k] - lamc[k])
-            F[k] = acc
+            vec[NEWTON_F, k] = acc
             if abs(acc) > res:
                 res = abs(acc)
         if res <= tol:
@@ -117,13 +109,13 @@ def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat)
             if res < best:
                 best = res
                 for k in range(m):
-                    best_lam[k] = lam[k]
+                    vec[NEWTON_BEST, k] = lam[k]
                 stall = 0
             else:
                 stall += 1
             if stall >= 2 or it >= maxit:
                 for k in range(m):
-                    lam[k] = best_lam[k]
+                    lam[k] = vec[NEWTON_BEST, k]
                 primal(d, q, A, lb, ub, lam, x, u)
                 return SOLVED, it
         if it >= maxit:
@@ -132,8 +124,8 @@ def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat)
         # M = A_F P_F⁻¹ A_Fᵀ + I/σ (lower triangle)
         for k in range(m):
             for j in range(m):
-                M[k, j] = 0.0
-            M[k, k] = sinv
+                mat[NEWTON_M, k, j] = 0.0
+            mat[NEWTON_M, k, k] = sinv
         for i in range(n):
             if lb[i] < u[i] < ub[i]:
                 di = 1.0 / d[i]
@@ -141,60 +133,60 @@ def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat)
                     aki = A[k, i] * di
                     if aki != 0.0:
                         for j in range(k + 1):
-                            M[k, j] += aki * A[j, i]
+                            mat[NEWTON_M, k, j] += aki * A[j, i]
         maxdiag = 0.0
         for k in range(m):
-            if M[k, k] > maxdiag:
-                maxdiag = M[k, k]
+            if mat[NEWTON_M, k, k] > maxdiag:
+                maxdiag = mat[NEWTON_M, k, k]
         mu = 1e-13 * maxdiag if maxdiag > 0.0 else 1.0
         # Cholesky of M + μI
         for k in range(m):
             for j in range(k + 1):
-                acc = M[k, j] + (mu if k == j else 0.0)
+                acc = mat[NEWTON_M, k, j] + (mu if k == j else 0.0)
                 for h in range(j):
-                    acc -= L[k, h] * L[j, h]
+                    acc -= mat[NEWTON_L, k, h] * mat[NEWTON_L, j, h]
                 if k == j:
                     if acc <= mu * 1e-3:
                         acc = mu
-                    L[k, k] = math.sqrt(acc)
+                    mat[NEWTON_L, k, k] = math.sqrt(acc)
                 else:
-                    L[k, j] = acc / L[j, j]
+                    mat[NEWTON_L, k, j] = acc / mat[NEWTON_L, j, j]
         # s = (M + μI)⁻¹ F, plus one refinement step towards M⁻¹F
         for k in range(m):
-            r2[k] = F[k]
-            s[k] = 0.0
+            vec[NEWTON_R, k] = vec[NEWTON_F, k]
+            vec[NEWTON_S, k] = 0.0
         for rep in range(2):
             for k in range(m):
-                acc = r2[k]
+                acc = vec[NEWTON_R, k]
                 for h in range(k):
-                    acc -= L[k, h] * r2[h]
-                r2[k] = acc / L[k, k]
+                    acc -= mat[NEWTON_L, k, h] * vec[NEWTON_R, h]
+                vec[NEWTON_R, k] = acc / mat[NEWTON_L, k, k]
             for k in range(m - 1, -1, -1):
-                acc = r2[k]
+                acc = vec[NEWTON_R, k]
                 for h in range(k + 1, m):
-                    acc -= L[h, k] * r2[h]
-                r2[k] = acc / L[k, k]
+                    acc -= mat[NEWTON_L, h, k] * vec[NEWTON_R, h]
+                vec[NEWTON_R, k] = acc / mat[NEWTON_L, k, k]
             for k in range(m):
-                s[k] += r2[k]
+                vec[NEWTON_S, k] += vec[NEWTON_R, k]
             if rep == 0:
                 # residual F − M s with the unregularised M (symmetric, lower stored)
                 for k in range(m):
-                    acc = F[k]
+                    acc = vec[NEWTON_F, k]
                     for j in range(m):
-                        mkj = M[k, j] if j <= k else M[j, k]
-                        acc -= mkj * s[j]
-                    r2[k] = acc
+                        mkj = mat[NEWTON_M, k, j] if j <= k else mat[NEWTON_M, j, k]
+                        acc -= mkj * vec[NEWTON_S, j]
+                    vec[NEWTON_R, k] = acc
         # exact line search on φ(t) = g(λ + t s) [− ‖λ + t s − λc‖²/(2σ)]:
         # φ'(t) = wᵀx(t) − sᵀb [− (sᵀ(λ − λc) + t‖s‖²)/σ],  u(t) = u − t v
         sb = 0.0
         dp0 = 0.0
         ss = 0.0
         for k in range(m):
-            sb += s[k] * b[k]
-            dp0 += s[k] * F[k]
-            ss += s[k] * s[k]
+            sb += vec[NEWTON_S, k] * b[k]
+            dp0 += vec[NEWTON_S, k] * vec[NEWTON_F, k]
+            ss += vec[NEWTON_S, k] * vec[NEWTON_S, k]
             if sinv > 0.0:
-                sb += sinv * s[k] * (lam[k] - lamc[k])
+                sb += sinv * vec[NEWTON_S, k] * (lam[k] - lamc[k])
         ss *= sinv
         if not dp0 > 0.0:
             return NOT_CONVERGED, it
@@ -202,36 +194,36 @@ def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat)
         for i in range(n):
             acc = 0.0
             for k in range(m):
-                acc += A[k, i] * s[k]
-            w[i] = acc
+                acc += A[k, i] * vec[NEWTON_S, k]
+            vec[NEWTON_W, i] = acc
             vi = acc / d[i]
-            v[i] = vi
+            vec[NEWTON_V, i] = vi
             if vi != 0.0:
                 t1 = (u[i] - lb[i]) / vi
                 if t1 > 0.0 and t1 < np.inf:
-                    brk[nb] = t1
+                    vec[NEWTON_BREAKS, nb] = t1
                     nb += 1
                 t2 = (u[i] - ub[i]) / vi
                 if t2 > 0.0 and t2 < np.inf:
-                    brk[nb] = t2
+                    vec[NEWTON_BREAKS, nb] = t2
                     nb += 1
         for j in range(1, nb):  # insertion sort
-            key = brk[j]
+            key = vec[NEWTON_BREAKS, j]
             h = j - 1
-            while h >= 0 and brk[h] > key:
-                brk[h + 1] = brk[h]
+            while h >= 0 and vec[NEWTON_BREAKS, h] > key:
+                vec[NEWTON_BREAKS, h + 1] = vec[NEWTON_BREAKS, h]
                 h -= 1
-            brk[h + 1] = key
+            vec[NEWTON_BREAKS, h + 1] = key
         tprev = 0.0
         dpprev = dp0
         tstar = -1.0
         for j in range(nb):
-            t = brk[j]
+            t = vec[NEWTON_BREAKS, j]
             if t <= tprev:
                 continue
             dp = -sb - t * ss
             for i in range(n):
-                dp += w[i] * clip(u[i] - t * v[i], lb[i], ub[i])
+                dp += vec[NEWTON_W, i] * clip(u[i] - t * vec[NEWTON_V, i], lb[i], ub[i])
             if dp <= 0.0:
                 tstar = tprev + dpprev * ((t - tprev) / (dpprev - dp))
                 break
@@ -241,14 +233,19 @@ def dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lamc, sinv, vec, mat)
             tt = 2.0 * tprev + 1.0
             slope = ss
             for i in range(n):
-                ut = u[i] - tt * v[i]
+                ut = u[i] - tt * vec[NEWTON_V, i]
                 if lb[i] < ut < ub[i]:
-                    slope += w[i] * v[i]
+                    slope += vec[NEWTON_W, i] * vec[NEWTON_V, i]
             if not slope > 0.0:
                 return INFEASIBLE, it
             tstar = tprev + dpprev / slope
         for k in range(m):
-            lam[k] += tstar * s[k]
+            lam[k] += tstar * vec[NEWTON_S, k]
+
+
+#: the same kernel inlined into its caller: the hot path of :func:`.step.solve_step` (a call
+#: with fifteen array arguments passes and reference-counts each of them)
+dual_newton_inlined = njit(cache=True, error_model="numpy", inline="always")(dual_newton.py_func)
 
 
 @njit(cache=True, error_model="numpy")

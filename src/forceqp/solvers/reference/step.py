@@ -22,13 +22,13 @@ from numba import njit
 
 from ..check import residuals, value_defect
 from .certificate import certified, kkt_residuals
-from .dual_newton import dual_newton, prox_newton
+from .dual_newton import dual_newton, dual_newton_inlined, prox_newton
 from .least_squares import bvls, stage2
 from .workspace import (DIAG, INFEASIBLE, INVALID, KKT_PARTS, LAM, N_INT, NOT_CONVERGED,
                         PATTERN, PRIMAL_U, SOLVED, STAGE1_X, X, Y, Z)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
     """y ← λ, z ← P(u − x); the certificate into vec[KKT_PARTS] and r.kkt; True if certified."""
     m, n = A.shape
@@ -103,7 +103,7 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
             _report(r, it + it2, r1, True, lam, m)
             return INFEASIBLE
         r.after_infeasible = False
-    code, itn = dual_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0, vec, mat)
+    code, itn = dual_newton_inlined(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0, vec, mat)
     it += itn
     if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
         _report(r, it, r1, False, lam, m)
