@@ -215,6 +215,7 @@ def summary_lines(results: list[dict]) -> list[str]:
         call = _pooled(solv, "call_ns")
         solve = _pooled(solv, "solve_ns")
         sopt = _pooled(solv, "solve_opt_ns")
+        sinf = _pooled(solv, "solve_infeas_ns")
         agg: dict[str, dict[str, float]] = {}
         for r in solv:
             a = agg.setdefault(r["solver"], dict(nonopt=0, wrong=0, err=0.0, kkt=0.0, n=0))
@@ -233,10 +234,12 @@ def summary_lines(results: list[dict]) -> list[str]:
         rows = []
         for s in sorted(solve, key=lambda s: np.median(solve[s])):
             med, p99, popt = q(solve[s], 50), q(solve[s], 99), q(sopt[s], 99)
+            imed, ip99 = q(sinf[s], 50), q(sinf[s], 99)
             cmed, cp99 = q(call[s], 50), q(call[s], 99)
             a = agg[s]
             rows.append([
                 s, med / 1e3, p99 / 1e3, popt / 1e3, ratio(med, d_med), ratio(p99, d_p99), ratio(popt, d_opt),
+                imed / 1e3, ip99 / 1e3,
                 cmed / 1e3, cp99 / 1e3, ratio(cmed, dc_med),
                 a["n"], a["nonopt"], a["wrong"], a["err"], a["kkt"] if s == "reference" else "—",
             ])
@@ -245,6 +248,8 @@ def summary_lines(results: list[dict]) -> list[str]:
                    f"{', '.join(SCENARIOS)} (first step of each replay excluded). 'solve' = the "
                    "backend's own solve_ns (its native call; for daqp-native Model.update + "
                    "Model.solve); 'p99 opt' = p99 over the steps the recording marks optimal; "
+                   "'infeas' = median/p99 over the steps the recording marks infeasible (the "
+                   "reference computes the least-squares compromise there); "
                    "'call' = wall time of backend.solve() (data update, wrapper, checks). Ratios are "
                    "to daqp-native in this run. 'wrong' = steps a backend called optimal that are "
                    "more than 1e-6 from the reference x.")
@@ -253,7 +258,7 @@ def summary_lines(results: list[dict]) -> list[str]:
             out.append(f"(DAQP's own C-core solve_time, median over the sequences: {np.median(cores):.2f} µs.)")
         out.append("")
         out += _table(["backend", "solve med", "solve p99", "p99 opt", "med/DAQP", "p99/DAQP",
-                       "p99 opt/DAQP", "call med", "call p99", "call med/DAQP", "solves",
+                       "p99 opt/DAQP", "infeas med", "infeas p99", "call med", "call p99", "call med/DAQP", "solves",
                        "non-optimal", "wrong", "max err vs ref", "ref KKT max"], rows)
         # per-scenario median ratio matrix
         scen = [s for s in SCENARIOS if any(r["scenario"] == s for r in solv)]

@@ -60,9 +60,6 @@ class DaqpNative:
         self._model = None
         self._shape: tuple[int, int] | None = None
 
-    def bind_loop(self, dt: float, epsilon: float) -> None:
-        pass
-
     def reset(self) -> None:
         self._model = None
 
@@ -100,11 +97,19 @@ class DaqpNative:
                             info={"core_ns": float(info.get("solve_time", 0.0)) * 1e9})
 
 
-def make_backend(name: str):
-    return DaqpNative() if name == DAQP_NATIVE else solvers.make(name)
+def make_backend(name: str, dt: float, epsilon: float):
+    """The backend ``name``, told the loop facts it declares as settings (``dt``, ``epsilon``)."""
+    if name == DAQP_NATIVE:
+        return DaqpNative()
+    keys = solvers.backend_class(name).SETTINGS
+    loop = {k: v for k, v in (("dt", dt), ("epsilon", epsilon)) if k in keys}
+    backend = solvers.make(name, **loop)
+    if not loop and hasattr(backend, "bind_loop"):  # the hook of the older Backend API
+        backend.bind_loop(dt, epsilon)
+    return backend
 
 
-def replay(backend, seq: dict, epsilon: float, keep: bool = False) -> dict[str, np.ndarray]:
+def replay(backend, seq: dict, keep: bool = False) -> dict[str, np.ndarray]:
     """Solve every step of ``seq`` in order on one reused problem; return timings and outputs."""
     P, q, A, b, lb, ub = (seq[k] for k in ("P", "q", "A", "b", "lb", "ub"))
     K, m, n = A.shape
@@ -112,10 +117,7 @@ def replay(backend, seq: dict, epsilon: float, keep: bool = False) -> dict[str, 
     pr = buf.problem
     pr.P[:] = P[0]
     pr.q[:] = q[0]
-    backend.bind_loop(seq["dt"], epsilon)
     backend.reset()
-    if hasattr(backend, "set_state"):
-        backend.set_state(np.zeros(n))
     solve_ns = np.empty(K, dtype=np.int64)
     call_ns = np.empty(K, dtype=np.int64)
     X = np.empty((K, n))
@@ -142,11 +144,11 @@ def replay(backend, seq: dict, epsilon: float, keep: bool = False) -> dict[str, 
 def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, record_result):
     seq = sequences[scenario_name]
     eps = load_scenario(scenario_name).controller.epsilon
-    backend = make_backend(replay_solver)
+    backend = make_backend(replay_solver, seq["dt"], eps)
     runs: list[dict] = []
 
     def one_round():
-        runs.append(replay(backend, seq, eps, keep=not runs))
+        runs.append(replay(backend, seq, keep=not runs))
 
     benchmark.pedantic(one_round, rounds=bench_cfg.replay_rounds, iterations=1, warmup_rounds=0)
     first = runs[0]
@@ -158,6 +160,9 @@ def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, r
     err = np.abs(first["x"] - seq["x"]).max(axis=1)
     max_err = float(err[both].max()) if both.any() else float("nan")
     wrong = int((err[both] > 1e-6).sum())
+    # steps off the recorded solution: every step (optimal or not) more than 1e-9 from the
+    # recorded x, and the optimal steps more than 1e-6 from it ('wrong')
+    off = int((err > 1e-9).sum())
     kkt = None
     if replay_solver == "reference":
         from forceqp.solvers.reference import kkt_certificate
@@ -169,20 +174,26 @@ def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, r
                                    seq["lb"][k], seq["ub"][k])
             y, z = first["sols"][k]
             kkt = max(kkt, kkt_certificate(pr, first["x"][k], y, z)["max"])
-        # the reference reproduces its own recording and certifies every optimal step
+        # the reference certifies every optimal step and reproduces its own recording (same
+        # problems, same warm-start history; the recording's infeasible steps are the loop's
+        # cold fallback call, the replay's the backend's warm compromise: same answer)
         assert kkt <= 1e-10
         assert np.array_equal(first["optimal"], ref_ok)
-        # same problems, same warm-start history: the recording is reproduced on the optimal
-        # steps; on the others x is the least-squares compromise (an iterative stage-1 BVLS
-        # solve, accurate to its feas_tol, recorded from the loop's own fallback call)
-        assert float(err[ref_ok].max(initial=0.0)) <= 1e-9
-        assert float(err[~ref_ok].max(initial=0.0)) <= 1e-6
+        assert off == 0, f"{off} steps off the recording (max {float(err.max()):.2e})"
+        # the replay is deterministic: every round gives the same answers as the first
+        assert all(np.array_equal(r["x"], first["x"]) for r in runs)
+    if replay_solver == DAQP_NATIVE:
+        # DAQP solves the same QPs exactly: its optimal steps are the reference's
+        assert wrong == 0 and np.array_equal(first["optimal"], ref_ok), (wrong, int((first["optimal"] != ref_ok).sum()))
+    infeas = np.concatenate([~ref_ok[1:] for _ in runs])
     stats = dict(
         solve_med_us=float(np.median(solve)) / 1e3, solve_p99_us=float(np.percentile(solve, 99)) / 1e3,
         call_med_us=float(np.median(call)) / 1e3, call_p99_us=float(np.percentile(call, 99)) / 1e3,
         solve_opt_med_us=float(np.median(solve[opt_mask])) / 1e3 if opt_mask.any() else None,
         solve_opt_p99_us=float(np.percentile(solve[opt_mask], 99)) / 1e3 if opt_mask.any() else None,
-        steps=int(seq["A"].shape[0]), rounds=len(runs),
+        solve_infeas_med_us=float(np.median(solve[infeas])) / 1e3 if infeas.any() else None,
+        solve_infeas_p99_us=float(np.percentile(solve[infeas], 99)) / 1e3 if infeas.any() else None,
+        steps=int(seq["A"].shape[0]), rounds=len(runs), off_recording=off,
         non_optimal=int((~first["optimal"]).sum()), ref_non_optimal=int((~ref_ok).sum()),
         wrong_gt_1e6=wrong, max_err=max_err, kkt_max=kkt,
     )
@@ -192,7 +203,7 @@ def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, r
         stats["core_p99_us"] = float(np.percentile(core, 99)) / 1e3
     benchmark.extra_info.update(stats)
     record_result("solvers", solver=replay_solver, scenario=scenario_name, solve_ns=solve, call_ns=call,
-                  solve_opt_ns=solve[opt_mask], core_med_us=stats.get("core_med_us"),
+                  solve_opt_ns=solve[opt_mask], solve_infeas_ns=solve[infeas], core_med_us=stats.get("core_med_us"),
                   n=len(solve), non_optimal=stats["non_optimal"], wrong=wrong, max_err=max_err, kkt_max=kkt)
     # every backend returns a finite velocity on every step
     assert np.isfinite(first["x"]).all()

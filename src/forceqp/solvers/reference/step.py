@@ -27,6 +27,10 @@ from .least_squares import bvls, stage2
 from .workspace import (DIAG, INFEASIBLE, INVALID, KKT_PARTS, LAM, N_INT, NOT_CONVERGED,
                         PATTERN, PRIMAL_U, SOLVED, STAGE1_X, X, Y, Z)
 
+#: the one value check of :mod:`forceqp.solvers.check`, compiled into this kernel (inlined:
+#: a call passing six arrays costs a tenth of a warm step)
+_value_defect = njit(cache=True, inline="always")(value_defect.py_func)
+
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
@@ -57,7 +61,7 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
     r.stage1_residual = 0.0
     r.kkt = 0.0
     r.fallback = False
-    defect = value_defect(P, q, A, b, lb, ub)
+    defect = _value_defect(P, q, A, b, lb, ub)
     r.defect = defect
     if defect != 0:
         for i in range(n):
