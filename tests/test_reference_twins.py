@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from forceqp import testing
-from forceqp.solvers.reference import least_squares, least_squares_in_box
+from forceqp.problem import step_problem
+from forceqp.solvers.reference import least_squares
 from forceqp.solvers.reference.dual_newton import dual_newton
 from forceqp.solvers.reference.workspace import N_INT, make_workspace
 
@@ -151,30 +152,42 @@ def test_dual_newton_agrees_with_its_numpy_twin(rows: int) -> None:
     assert unique >= 50, unique
 
 
+def _inconsistent_rows(rng, rows):
+    """Infeasible with a face of stage-1 minimisers: a feasible problem plus a copy of one row
+    with its right-hand side moved by 1 (A x₁ unique, x₁ not: stage 2 picks among them)."""
+    pr = testing.random_feasible_problem(rng, rows, active=bool(rng.integers(2)))
+    A = np.vstack([pr.A, pr.A[0]])
+    return step_problem(A, np.append(pr.b, pr.b[0] + 1.0), pr.lb, pr.ub)
+
+
 @pytest.mark.parametrize("rows", [3, 6])
 def test_least_squares_stage_agrees_with_its_numpy_twin(rows: int) -> None:
-    """Stage 1 and the closed-form stage 2, compiled vs twin, on 150 infeasible problems:
-    x₁ to 1e-12, and the compromise of least_squares_in_box to 1e-12 where the closed form
-    applies (the generic case, ≥ 80 % of the problems)."""
+    """Stage 1 and the closed-form stage 2, compiled vs twin, on 150 infeasible problems (half
+    with a face of stage-1 minimisers), general diagonal P and q ≠ 0: A x₁ to 1e-12 (x₁ too
+    where it is unique), the closed-form stage 2 from the same x₁ to 1e-12."""
     rng = np.random.default_rng(200 + rows)
     worst1 = worst2 = 0.0
-    closed = 0
+    closed = moved = 0
     for k in range(150):
-        pr = testing.random_infeasible_problem(rng, rows)
+        pr = testing.random_infeasible_problem(rng, rows) if k % 2 else _inconsistent_rows(rng, rows)
         m, n = pr.A.shape
+        d = rng.uniform(0.5, 4.0, n)
+        q = 0.3 * rng.normal(size=n)
         ws = _workspace(m, n)
         iw = np.zeros((N_INT, n), dtype=np.int64)
         x1 = np.empty(n)
         it = least_squares.bvls(pr.A, pr.b, pr.lb, pr.ub, x1, 20 * n + 50, np.zeros(n), False, ws.vec, ws.mat, iw)
         assert it >= 0
         x1_t = bvls_twin(pr.A, pr.b, pr.lb, pr.ub)
-        worst1 = max(worst1, float(np.max(np.abs(x1 - x1_t))))
-        d = np.diag(pr.P).copy()
+        worst1 = max(worst1, float(np.max(np.abs(pr.A @ x1 - pr.A @ x1_t))))
+        free = (pr.lb < x1_t) & (x1_t < pr.ub)
+        if np.linalg.matrix_rank(pr.A[:, free]) == free.sum():  # x₁ unique
+            worst1 = max(worst1, float(np.max(np.abs(x1 - x1_t))))
         lam, xs, z = np.zeros(m), np.empty(n), np.empty(n)
-        if least_squares.stage2_closed_form(d, pr.q, pr.A, pr.b, pr.lb, pr.ub, x1, lam, xs, z, ws.vec, ws.mat, iw):
+        if least_squares.stage2_closed_form(d, q, pr.A, pr.b, pr.lb, pr.ub, x1, lam, xs, z, ws.vec, ws.mat, iw):
             closed += 1
-            x_t = stage2_twin(d, pr.q, pr.A, pr.lb, pr.ub, x1_t)
-            worst2 = max(worst2, float(np.max(np.abs(least_squares_in_box(pr).x - x_t))))
+            moved += bool(np.max(np.abs(xs - x1)) > 1e-6)
+            worst2 = max(worst2, float(np.max(np.abs(xs - stage2_twin(d, q, pr.A, pr.lb, pr.ub, x1)))))
     assert worst1 <= 1e-12, worst1
     assert worst2 <= 1e-12, worst2
-    assert closed >= 120, closed
+    assert closed >= 100 and moved >= 30, (closed, moved)

@@ -6,6 +6,11 @@ Modules: :mod:`.workspace` (named preallocated arrays, the kernels' code set),
 :mod:`.dual_newton`, :mod:`.householder` (small dense QR), :mod:`.least_squares` (stage 1
 bounded least squares, stage 2 the QP on A x = A x₁), :mod:`.certificate` (the one KKT
 certificate), :mod:`.step` (one control step, compiled), :mod:`.backend`.
+
+The kernels are compiled by numba on first use and cached on disk (``cache=True``). numba's
+cache of a kernel does not notice edits to the kernels it calls in other modules: after
+editing one of these modules, delete the cached files (``*.nbi``, ``*.nbc`` under
+``__pycache__``) before measuring or testing.
 """
 
 from .backend import ReferenceBackend
