@@ -13,9 +13,9 @@ with P = diag(d), the residuals are (∞-norms)
 :func:`kkt_residuals` computes them in one pass, with two rounding floors: the dual floor
 64 ε maxᵢ(|d_i x_i| + |q_i| + Σ_k |A_ki y_k|), the rounding of the stationarity sum, and the
 primal floor 64 ε (‖b‖∞ + max_k Σ_i |A_ki x_i|), the rounding of A x − b. A step is
-certified optimal (:func:`certified`) when the dual parts are within cert_tol + dual floor and
-the primal parts within cert_tol + primal floor and, in any case, within the profile's
-check tolerance: huge multipliers (b near the boundary of A·box) raise the dual floor, never
+certified optimal (:func:`certified`) when the dual parts are within cert_tol + dual floor,
+‖A x − b‖∞ within cert_tol·(1 + ‖b‖∞) + primal floor, the box within cert_tol and, in any
+case, both primal parts within the profile's check tolerance: huge multipliers (b near the boundary of A·box) raise the dual floor, never
 the tolerance on A x = b.
 """
 
@@ -87,13 +87,14 @@ def kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def certified(parts, dual_floor, primal_floor, cert_tol, check_tol):
-    """The rule of ``optimal``: dual parts ≤ cert_tol + dual floor; ‖A x − b‖∞ ≤ cert_tol +
-    primal floor; box violation ≤ cert_tol; both primal parts ≤ check_tol."""
+def certified(parts, dual_floor, primal_floor, cert_tol, b_norm, check_tol):
+    """The rule of ``optimal``: dual parts ≤ cert_tol + dual floor; ‖A x − b‖∞ ≤
+    cert_tol·(1 + ‖b‖∞) + primal floor; box violation ≤ cert_tol; both primal parts ≤
+    check_tol."""
     dual = max(parts[0], parts[3], parts[4])
     if not dual <= cert_tol + dual_floor:
         return False
-    if not parts[1] <= min(cert_tol + primal_floor, check_tol):
+    if not parts[1] <= min(cert_tol * (1.0 + b_norm) + primal_floor, check_tol):
         return False
     return parts[2] <= min(cert_tol, check_tol)
 

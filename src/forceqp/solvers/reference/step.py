@@ -33,7 +33,7 @@ _value_defect = njit(cache=True, inline="always")(value_defect.py_func)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
+def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r, b_norm):
     """y ← λ, z ← P(u − x); the certificate into vec[KKT_PARTS] and r.kkt; True if certified."""
     m, n = A.shape
     for k in range(m):
@@ -43,7 +43,7 @@ def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
     parts = vec[KKT_PARTS]
     worst, dual_floor, primal_floor = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
     r.kkt = worst
-    return certified(parts, dual_floor, primal_floor, r.cert_tol, r.check_tol)
+    return certified(parts, dual_floor, primal_floor, r.cert_tol, b_norm, r.check_tol)
 
 
 @njit(cache=True, error_model="numpy")
@@ -74,8 +74,6 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
     lam = vec[LAM]
     d = vec[DIAG]
     u = vec[PRIMAL_U]
-    x1 = vec[STAGE1_X]
-    pat = vec[PATTERN]
     maxit = r.max_iter
     warm = r.warm_start
     for i in range(n):
@@ -93,6 +91,8 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
     r1 = 0.0
     have1 = False
     if r.after_infeasible:
+        x1 = vec[STAGE1_X]
+        pat = vec[PATTERN]
         iw = np.empty((N_INT, n), dtype=np.int64)
         it1 = bvls(A, b, lb, ub, x1, 20 * n + 50, pat, True, vec, mat, iw)
         it += max(it1, 0)
@@ -109,9 +109,11 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
         r.after_infeasible = False
     code, itn = dual_newton_inlined(d, q, A, b, lb, ub, lam, x, u, maxit, tol, lam, 0.0, vec, mat)
     it += itn
-    if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
+    if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r, bn):
         _report(r, it, r1, False, lam, m)
         return SOLVED
+    x1 = vec[STAGE1_X]
+    pat = vec[PATTERN]
     iw = np.empty((N_INT, n), dtype=np.int64)
     if not have1:
         it1 = bvls(A, b, lb, ub, x1, 20 * n + 50, pat, False, vec, mat, iw)
@@ -131,7 +133,7 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
                 code, it2 = prox_newton(d, q, A, b, lb, ub, lam, x, u, maxit, tol, 1e-10, 20,
                                         vec, mat)
             it += it2
-            if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r):
+            if code == SOLVED and _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r, bn):
                 _report(r, it, r1, True, lam, m)
                 return SOLVED
     code, it2, r1, it1 = stage2(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, it1, pat, vec, mat,
@@ -146,13 +148,13 @@ def solve_step(P, q, A, b, lb, ub, vec, mat, rec):
     if r1 > r.feas_tol and it1 >= 0:
         status = INFEASIBLE
         r.after_infeasible = warm
-    elif certified(parts, dual_floor, primal_floor, r.cert_tol, r.check_tol):
+    elif certified(parts, dual_floor, primal_floor, r.cert_tol, bn, r.check_tol):
         status = SOLVED
     _report(r, it, r1, True, lam, m)
     return status
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _report(r, iterations, r1, fallback, lam, m):
     """The report fields of the record; after the least-squares stage a non-finite λ is not
     kept as the next warm start."""
