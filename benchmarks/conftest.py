@@ -275,6 +275,21 @@ def summary_lines(results: list[dict]) -> list[str]:
         out.append("Per scenario: median solve µs (ratio to DAQP native on the same sequence).")
         out.append("")
         out += _table(["backend"] + scen, rows)
+    inter = [r for r in results if r["group"] == "interleaved"]
+    if inter:
+        out.append("")
+        out.append("reference vs DAQP native, interleaved (each step solved by both, one right after "
+                   "the other): 'solve' µs, median and p99, and their ratios (the issue-5 target: "
+                   "median ≤ 0.6, p99 ≤ 1).")
+        out.append("")
+        rows = []
+        for r in inter + [dict(scenario="(pooled)", ref_ns=np.concatenate([r["ref_ns"] for r in inter]),
+                               daqp_ns=np.concatenate([r["daqp_ns"] for r in inter]))]:
+            rm, dm = float(np.median(r["ref_ns"])), float(np.median(r["daqp_ns"]))
+            rp, dp = float(np.percentile(r["ref_ns"], 99)), float(np.percentile(r["daqp_ns"], 99))
+            rows.append([r["scenario"], rm / 1e3, dm / 1e3, rm / dm, rp / 1e3, dp / 1e3, rp / dp])
+        out += _table(["sequence", "reference med", "DAQP med", "med ratio", "reference p99", "DAQP p99",
+                       "p99 ratio"], rows)
     step = [r for r in results if r["group"] == "step"]
     if step:
         out.append("")

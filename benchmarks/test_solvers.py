@@ -207,3 +207,48 @@ def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, r
                   n=len(solve), non_optimal=stats["non_optimal"], wrong=wrong, max_err=max_err, kkt_max=kkt)
     # every backend returns a finite velocity on every step
     assert np.isfinite(first["x"]).all()
+
+
+def test_reference_vs_daqp_interleaved(benchmark, scenario_name, sequences, bench_cfg, record_result):
+    """The speed target of ``reference`` (median ≤ 0.6×, p99 ≤ 1× DAQP native), measured
+    interleaved: each recorded step is solved by ``reference`` and by DAQP native one right
+    after the other (each with its own problem buffer and warm start), so that the load of a
+    shared machine hits both alike. Both must reproduce the recording (reference: x to 1e-9
+    on every step; DAQP: x to 1e-6 on the optimal steps)."""
+    seq = sequences[scenario_name]
+    P, q, A, b, lb, ub = (seq[k] for k in ("P", "q", "A", "b", "lb", "ub"))
+    K, m, n = A.shape
+    eps = load_scenario(scenario_name).controller.epsilon
+    backends = {"reference": make_backend("reference", seq["dt"], eps), DAQP_NATIVE: DaqpNative()}
+    times = {name: [] for name in backends}
+    errors = {name: [] for name in backends}
+    ref_ok = seq["status"] == "optimal"
+
+    def one_round():
+        bufs = {}
+        for name, be in backends.items():
+            bufs[name] = StepProblemBuffer(m, n)
+            bufs[name].problem.P[:] = P[0]
+            bufs[name].problem.q[:] = q[0]
+            be.reset()
+        for k in range(K):
+            for name, be in backends.items():
+                buf = bufs[name]
+                buf.update(A[k], b[k], lb[k], ub[k])
+                sol = be.solve(buf.problem)
+                if k:
+                    times[name].append(sol.solve_ns)
+                errors[name].append(float(np.max(np.abs(sol.x - seq["x"][k]))))
+
+    benchmark.pedantic(one_round, rounds=bench_cfg.replay_rounds, iterations=1, warmup_rounds=0)
+    err_ref = np.array(errors["reference"])
+    err_daqp = np.array(errors[DAQP_NATIVE]).reshape(-1, K)[:, ref_ok]
+    assert int((err_ref > 1e-9).sum()) == 0, float(err_ref.max())
+    assert int((err_daqp > 1e-6).sum()) == 0, float(err_daqp.max())
+    r, d = np.array(times["reference"]), np.array(times[DAQP_NATIVE])
+    stats = dict(ref_med_us=float(np.median(r)) / 1e3, daqp_med_us=float(np.median(d)) / 1e3,
+                 ref_p99_us=float(np.percentile(r, 99)) / 1e3, daqp_p99_us=float(np.percentile(d, 99)) / 1e3)
+    stats["med_ratio"] = stats["ref_med_us"] / stats["daqp_med_us"]
+    stats["p99_ratio"] = stats["ref_p99_us"] / stats["daqp_p99_us"]
+    benchmark.extra_info.update(stats)
+    record_result("interleaved", scenario=scenario_name, ref_ns=r, daqp_ns=d)
