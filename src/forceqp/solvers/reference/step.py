@@ -27,8 +27,8 @@ from .least_squares import bvls, stage2
 from .workspace import (DIAG, INFEASIBLE, INVALID, KKT_PARTS, LAM, N_INT, NOT_CONVERGED,
                         PATTERN, PRIMAL_U, SOLVED, STAGE1_X, X, Y, Z)
 
-#: the one value check of :mod:`forceqp.solvers.check`, compiled into this kernel (inlined:
-#: a call passing six arrays costs a tenth of a warm step)
+#: the one value check of :mod:`forceqp.solvers.check` (its own code), inlined into this
+#: kernel: the hot path then passes no arrays across a call boundary for it
 _value_defect = njit(cache=True, inline="always")(value_defect.py_func)
 
 
