@@ -1,6 +1,6 @@
 """Tests of the chapter's own methods: the RNN (3.11a,b) backends and the PJMI baselines (§3.4.2).
 
-Oracle: the exact ``reference`` backend (src/forceqp/solvers/reference.py, semismooth Newton on
+Oracle: the exact ``reference`` backend (src/forceqp/solvers/reference/, semismooth Newton on
 the dual with a KKT certificate), high profile.
 """
 
