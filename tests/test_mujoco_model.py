@@ -49,7 +49,22 @@ def geometry(model: pin.Model, tool: int, theta0: np.ndarray) -> mm.PlantGeometr
                             20.0, 0.3, 0.005, 0.05, 0.0005, True, theta0, kp, kv)
 
 
-ROBOTS = {"panda": panda_arm, "iiwa-dh": iiwa}
+def shipped(name: str):
+    """A shipped URDF robot's Pinocchio model as the physics plant builds it (base pose, true
+    parameters, the controlled point as a frame)."""
+    from forceqp.robots.registry import ROBOTS as SHIPPED_ROBOTS
+    from forceqp.robots.urdf import TOOL_FRAME, UrdfRobot
+
+    def make() -> tuple[pin.Model, int]:
+        info = SHIPPED_ROBOTS[name]
+        model = UrdfRobot(info.path, info.end_effector, base_rpy=(0.0, 0.0, 0.3)).pinocchio_model()
+        return model, model.getFrameId(TOOL_FRAME)
+
+    return make
+
+
+ROBOTS = {"panda": panda_arm, "iiwa-dh": iiwa, "shipped-iiwa14": shipped("iiwa14"),
+          "shipped-panda": shipped("panda"), "shipped-ur5e": shipped("ur5e")}
 
 
 def random_configs(model: pin.Model, count: int, seed: int = 1) -> np.ndarray:

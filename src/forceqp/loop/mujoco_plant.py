@@ -274,12 +274,28 @@ def dynamic_model(scenario) -> tuple[pin.Model, int]:
     """The true arm of a scenario as a Pinocchio model with inertias, and its tool frame id.
 
     The chapter's ``iiwa-dh`` arm with its true lengths gets the iiwa 14's link inertias
-    (:mod:`forceqp.loop.iiwa_inertia`).
+    (:mod:`forceqp.loop.iiwa_inertia`); a URDF arm is its chain's Pinocchio model with the true
+    parameters, base pose and tool point (:meth:`~forceqp.robots.urdf.UrdfRobot.pinocchio_model`).
     """
-    from .iiwa_inertia import iiwa_dh_dynamic_model
+    from .assemble import robot_model, true_params
 
-    model = iiwa_dh_dynamic_model(scenario.robot.lengths)
-    return model, model.getFrameId("tool")
+    if scenario.robot.model == "iiwa-dh":
+        from .iiwa_inertia import iiwa_dh_dynamic_model
+
+        model = iiwa_dh_dynamic_model(scenario.robot.lengths)
+        return model, model.getFrameId("tool")
+    from ..errors import ScenarioError
+    from ..robots.urdf import TOOL_FRAME
+
+    robot = robot_model(scenario)
+    try:
+        model = robot.pinocchio_model(true_params(scenario))
+    except ValueError as exc:
+        raise ScenarioError(scenario.source, "robot", str(exc)) from None
+    if model.nq != model.nv:
+        raise ScenarioError(scenario.source, "robot", "the physics plant supports revolute and "
+                            "prismatic joints only (a continuous joint has no MuJoCo model here)")
+    return model, model.getFrameId(TOOL_FRAME)
 
 
 def mujoco_plant_from_scenario(scenario, model: pin.Model | None = None,

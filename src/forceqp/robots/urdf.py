@@ -85,6 +85,10 @@ class RobotDescriptionError(ValueError):
         super().__init__(problem)
 
 
+#: The frame :meth:`UrdfRobot.pinocchio_model` adds at the controlled point.
+TOOL_FRAME = "forceqp_tool"
+
+
 def rpy_matrix(rpy) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll) (the URDF convention)."""
     return np.asarray(pin.rpy.rpyToMatrix(*[float(v) for v in rpy]), float)
@@ -430,6 +434,40 @@ class UrdfRobot(RobotModel):
             out = np.empty((3, self.n_params))
         _regressor(self._JK, omega, out)
         return out
+
+    def pinocchio_model(self, params: np.ndarray | None = None) -> pin.Model:
+        """A Pinocchio model of this chain that puts the tool where x(θ, p) does.
+
+        A copy of the reduced URDF model with the base pose applied to the first joint's
+        placement, every learnable translation component set from p (default: the URDF's
+        values), and a frame :data:`TOOL_FRAME` on the last joint at the controlled point with
+        the end-effector frame's rotation. Inertias are the URDF's: the physics plant and the
+        replay are generated from it. A prismatic scale other than 1 has no such model
+        (ValueError).
+        """
+        p = self.true_params if params is None else np.asarray(params, float)
+        if p.shape != (self.n_params,):
+            raise ValueError(f"{self.n_params} parameters expected, got shape {p.shape}")
+        ch = self.chain
+        model = pin.Model(ch.model)
+        tool = np.zeros(3)
+        for k, (kind, frame, comp) in enumerate(zip(ch.param_kind, ch.param_frame.tolist(),
+                                                    ch.param_comp.tolist())):
+            if kind == "scale":
+                if abs(p[k] - 1.0) > 1e-12:
+                    raise ValueError(f"parameter {ch.param_names[k]} = {p[k]}: a prismatic scale "
+                                     "other than 1 has no Pinocchio model")
+                continue
+            if frame == self.n:
+                tool[comp] = p[k]
+            else:
+                M = model.jointPlacements[frame + 1]
+                t = np.array(M.translation)
+                t[comp] = p[k]
+                model.jointPlacements[frame + 1] = pin.SE3(M.rotation, t)
+        model.jointPlacements[1] = pin.SE3(self._Rb, self._b) * model.jointPlacements[1]
+        model.addFrame(pin.Frame(TOOL_FRAME, self.n, pin.SE3(self._Rf, tool), pin.FrameType.OP_FRAME))
+        return model
 
     def param_ranges(self, length_range) -> tuple[np.ndarray, np.ndarray]:
         """Projection box of each parameter for (3.11d) (:func:`param_ranges`)."""
