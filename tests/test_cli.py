@@ -17,7 +17,6 @@ from forceqp.cli import main
 from forceqp.scenario import load_scenario, shipped_scenarios
 from forceqp.trace import COLUMNS, columns
 
-SHIPPED = list(shipped_scenarios())
 #: summary.csv's columns, copied literally from the bench issue (#4, "summary.csv — exact columns"),
 #: not from the code's own constant; `robot` right after `scenario` was added by issue #11
 #: ("the summary gains a `robot` column right after `scenario`").
@@ -31,6 +30,9 @@ ISSUE_SUMMARY_COLUMNS = (
 #: meta.json's keys, literally from the bench issue.
 ISSUE_META_KEYS = ["forceqp", "git_commit", "python", "packages", "cpu", "cores", "command", "started",
                    "settings"]
+#: The kinematic-plant scenarios (every backend runs them to the end; on the physics plant
+#: pjmi's unbounded command makes the state run away: tests/test_mujoco_plant.py).
+SHIPPED = [s for s in shipped_scenarios() if load_scenario(s).plant.type == "kinematic"]
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -4,7 +4,7 @@ A scenario is loaded by shipped name (``load_scenario("circle")``) or by path. V
 strict: a missing required key, an unknown key, a wrong type or vector length, a non-finite
 number, a normal that is not unit (1e-9), in-plane axes that are not orthonormal or not in the
 plane (1e-9), dt ≤ 0, duration ≤ 0, a limit with min > max, θ0 outside its limits, or a path
-off the surface (1e-9) raises one :class:`~forceqp.errors.ScenarioError` naming the file, the
+off the believed surface (``[surface] point_estimate``, default ``point``; 1e-9) raises one :class:`~forceqp.errors.ScenarioError` naming the file, the
 key and the problem. The schema is documented in README.md ("Scenario schema").
 
 ``[robot]`` selects the arm with ``model``: the chapter's D-H iiwa (``"iiwa-dh"``, default:
@@ -30,6 +30,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .adaptation import available as adaptation_laws
 from .errors import ScenarioError
 from .trajectory import (CirclePath, ConstantForce, ForceProfile, Path, PointsPath, RhodoneaPath,
                          SineForce)
@@ -39,6 +40,7 @@ TASKS = ("pose", "position")
 PATH_TYPES = ("points", "circle", "rhodonea")
 FORCE_TYPES = ("constant", "sine")
 ETA_CHOICES = ("measured", "printed")
+PLANT_TYPES = ("kinematic", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,12 @@ class SurfaceSpec:
     damping: float
     stiffness_estimate: float
     damping_estimate: float
+    point_estimate: np.ndarray | None = None  # the controller's belief of ``point`` (None: point)
+
+    @property
+    def believed_point(self) -> np.ndarray:
+        """The point the controller believes the surface passes through (``point_estimate``)."""
+        return self.point if self.point_estimate is None else self.point_estimate
 
 
 @dataclass(frozen=True)
@@ -109,6 +117,12 @@ class ControllerSpec:
     stiffness_range: np.ndarray = field(default_factory=lambda: np.array([100.0, 1.0e6]))
     damping_range: np.ndarray = field(default_factory=lambda: np.array([0.5, 1.0e4]))
     length_range: np.ndarray = field(default_factory=lambda: np.array([0.05, 1.0]))
+    adaptation: str = "chapter"
+    forgetting_time: float = 0.5
+    rls_p0: np.ndarray = field(default_factory=lambda: np.array([1.0e9, 1.0e4]))
+    estimate_surface_offset: bool = False
+    contact_timeout: float = 0.2
+    search_speed: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -138,6 +152,29 @@ class FaultSpec:
 
 
 @dataclass(frozen=True)
+class PlantSpec:
+    """The ``[plant]`` table: which world the controller acts on. See README, ``[plant]``.
+
+    type: "kinematic" (the chapter's idealisation, §3.4) or "mujoco" (the physics plant,
+    :mod:`forceqp.loop.mujoco_plant`). The other keys are the physics plant's: timestep (s, the
+    physics step h; dt must be a whole multiple of it), friction (tool–surface sliding friction
+    μ), tool_radius (m), surface_mass (kg, the sprung surface body), servo_bandwidth (rad/s,
+    critically damped position servos from the diagonal of M(θ0)) or servo_kp / servo_kv (per
+    joint gains, given together), gravity (on/off; compensated on the arm).
+    """
+
+    type: str = "kinematic"
+    timestep: float = 0.0005
+    friction: float = 0.3
+    tool_radius: float = 0.005
+    surface_mass: float = 0.05
+    servo_bandwidth: float = 400.0
+    servo_kp: np.ndarray | None = None
+    servo_kv: np.ndarray | None = None
+    gravity: bool = True
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario. ``source`` is the file it came from (or ``<dict>``)."""
 
@@ -151,6 +188,7 @@ class Scenario:
     force: ForceProfile
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     faults: FaultSpec = field(default_factory=FaultSpec)
+    plant: PlantSpec = field(default_factory=PlantSpec)
     description: str = ""
     settle_time: float = 2.0
     source: str = "<dict>"
@@ -319,7 +357,8 @@ def _limits(r: _Reader, lo: str, hi: str, n: int = 7, default_lo: Any = None,
 def _on_plane(r: _Reader, k: str, p: np.ndarray, point: np.ndarray, normal: np.ndarray) -> None:
     off = float(np.dot(p - point, normal))
     if abs(off) > UNIT_TOL:
-        raise r.err(k, f"is {off:.3g} m off the surface (must lie on it to 1e-9)")
+        raise r.err(k, f"is {off:.3g} m off the surface (the believed one: [surface] "
+                       "point_estimate, default point; must lie on it to 1e-9)")
 
 
 def _in_plane_axes(r: _Reader, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -460,11 +499,11 @@ def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
         if times[0] != 0.0:
             raise r.err("times", f"must start at 0.0, got {times[0]}")
         for i, p in enumerate(pts):
-            _on_plane(r, f"points[{i}]", p, surface.point, surface.normal)
+            _on_plane(r, f"points[{i}]", p, surface.believed_point, surface.normal)
         path: Path = PointsPath(points=pts, times=times)
     else:
         center = r.vector("center", 3)
-        _on_plane(r, "center", center, surface.point, surface.normal)
+        _on_plane(r, "center", center, surface.believed_point, surface.normal)
         omega = r.number("omega")
         u, v = _in_plane_axes(r, surface.normal)
         if kind == "circle":
@@ -518,6 +557,12 @@ def _parse_controller(top: _Reader, n_params: int = 4) -> ControllerSpec:
         stiffness_range=r.range_pair("stiffness_range", (100.0, 1.0e6)),
         damping_range=r.range_pair("damping_range", (0.5, 1.0e4)),
         length_range=r.range_pair("length_range", (0.05, 1.0)),
+        adaptation=r.string("adaptation", d.adaptation, tuple(adaptation_laws())),
+        forgetting_time=r.number("forgetting_time", d.forgetting_time, positive=True),
+        rls_p0=r.vector("rls_p0", 2, list(d.rls_p0), positive=True),
+        estimate_surface_offset=r.boolean("estimate_surface_offset", d.estimate_surface_offset),
+        contact_timeout=r.number("contact_timeout", d.contact_timeout, positive=True),
+        search_speed=r.number("search_speed", d.search_speed, positive=True),
     )
     r.finish()
     return c
@@ -543,6 +588,54 @@ def _parse_faults(top: _Reader) -> FaultSpec:
     return f
 
 
+#: Keys of ``[plant]`` that only the physics plant reads.
+MUJOCO_PLANT_KEYS = ("timestep", "friction", "tool_radius", "surface_mass", "servo_bandwidth",
+                     "servo_kp", "servo_kv", "gravity")
+
+
+def _parse_plant(top: _Reader, dt: float, n_joints: int) -> PlantSpec:
+    """The ``[plant]`` table (defaults: the kinematic plant). A physics-only key with
+    type = "kinematic", a timestep that does not divide dt, servo_bandwidth given with
+    servo_kp/servo_kv, or only one of servo_kp/servo_kv is an error."""
+    r = _table(top, "plant", False)
+    if r is None:
+        return PlantSpec()
+    d = PlantSpec()
+    kind = r.string("type", d.type, PLANT_TYPES)
+    if kind == "kinematic":
+        extra = [k for k in MUJOCO_PLANT_KEYS if r.has(k)]
+        if extra:
+            raise r.err(extra[0], 'applies to the physics plant only (type = "mujoco"), '
+                                  'not to type = "kinematic"')
+        r.finish()
+        return PlantSpec()
+    h = r.number("timestep", d.timestep, positive=True)
+    ratio = dt / h
+    if h > dt or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise r.err("timestep", f"must divide dt = {dt} s into a whole number of steps "
+                                f"(dt / timestep = {ratio:.6g})")
+    if r.has("servo_kp") != r.has("servo_kv"):
+        missing = "servo_kv" if r.has("servo_kp") else "servo_kp"
+        raise r.err(missing, "servo_kp and servo_kv must be given together")
+    kp = kv = None
+    if r.has("servo_kp"):
+        if r.has("servo_bandwidth"):
+            raise r.err("servo_bandwidth", "give either servo_bandwidth or servo_kp/servo_kv")
+        kp = r.vector("servo_kp", n_joints, positive=True)
+        kv = r.vector("servo_kv", n_joints, positive=True)
+    p = PlantSpec(
+        type=kind, timestep=h,
+        friction=r.number("friction", d.friction, nonneg=True),
+        tool_radius=r.number("tool_radius", d.tool_radius, positive=True),
+        surface_mass=r.number("surface_mass", d.surface_mass, positive=True),
+        servo_bandwidth=r.number("servo_bandwidth", d.servo_bandwidth, positive=True),
+        servo_kp=kp, servo_kv=kv,
+        gravity=r.boolean("gravity", d.gravity),
+    )
+    r.finish()
+    return p
+
+
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
     """Validate a parsed scenario document (the TOML's dict) and return a :class:`Scenario`."""
     if not isinstance(data, Mapping):
@@ -565,9 +658,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         raise sr.err("normal", f"must be a unit vector (norm {np.linalg.norm(normal):.12g}, off 1 by more than 1e-9)")
     kp = sr.number("stiffness", positive=True)
     kd = sr.number("damping", positive=True)
+    has_estimate = sr.raw("point_estimate", False) is not None
+    point_estimate = sr.vector("point_estimate", 3) if has_estimate else None
     surface = SurfaceSpec(point, normal, kp, kd,
                           sr.number("stiffness_estimate", kp, positive=True),
-                          sr.number("damping_estimate", kd, positive=True))
+                          sr.number("damping_estimate", kd, positive=True), point_estimate)
     sr.finish()
 
     path = _parse_path(top, surface)
@@ -575,10 +670,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     controller = _parse_controller(top, len(robot.lengths))
     _check_param_ranges(top, robot, controller)
     faults = _parse_faults(top)
+    plant = _parse_plant(top, dt, len(robot.theta0))
     top.finish()
     return Scenario(name=name, duration=duration, dt=dt, task=task, robot=robot, surface=surface,
                     path=path, force=force, controller=controller, faults=faults,
-                    description=description, settle_time=settle_time, source=source)
+                    plant=plant, description=description, settle_time=settle_time, source=source)
 
 
 # --------------------------------------------------------------------------------------
