@@ -222,7 +222,7 @@ def test_urdf_arm_is_drawn_with_its_base_pose_tool_offset_and_parameters(name):
     assert np.abs(p_hat - true_params(sc)).max() > 5e-3
     rng = np.random.default_rng(4)
     thetas = sc.robot.theta0 + rng.uniform(-0.5, 0.5, (5, robot.n))
-    pts, links = arm_points(robot, p_hat, thetas, rpy_matrix(base_rpy), base_p)
+    pts, links = arm_points(robot, p_hat, thetas)
     for k in range(len(thetas)):
         robot.update(thetas[k])
         np.testing.assert_allclose(pts[k, -1], robot.position_at(p_hat), atol=1e-12)

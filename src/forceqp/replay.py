@@ -31,9 +31,8 @@ a static page (``Visualizer.static_html()``), which needs a running ZeroMQ/web s
 Which Pinocchio model draws the arm (:func:`kinematic_model`): the RobotModel's
 ``pinocchio_model(params)`` if it has one; for the D-H iiwa (whose ``model`` is built with unit
 lengths because the lengths are the learned parameters, eq. 3.3) the model built with the true
-lengths; for a URDF arm (:class:`~forceqp.robots.urdf.UrdfRobot`) a copy of its reduced model
-with the parameters, the scenario's base pose and a frame at the tool point
-(:func:`urdf_drawing_model`); otherwise the RobotModel's ``model``. The tool point is the model frame that lands on
+lengths; otherwise the RobotModel's ``model``. (A URDF arm's ``pinocchio_model(p)`` carries its
+base pose, the parameters p and a frame at the controlled point.) The tool point is the model frame that lands on
 the RobotModel's own tool position x(θ, p); :func:`arm_points` checks that it does on every
 drawn row (1e-6 m) and refuses to draw an arm that disagrees with the robot model.
 """
@@ -149,65 +148,20 @@ def frame_rows(t: np.ndarray, fps: float) -> np.ndarray:
 # the arm
 
 
-def urdf_drawing_model(robot: Any, params: np.ndarray, base_rotation: np.ndarray | None = None,
-                       base_position: np.ndarray | None = None):
-    """A copy of a :class:`~forceqp.robots.urdf.UrdfRobot`'s reduced Pinocchio model that
-    draws the arm as the robot model computes it: the joint placements' translation components
-    set to the parameters p (``param_frame`` f < n, axis c: joint f + 1's placement; f = n: the
-    tool point), the base pose (R_b, b) put in front of every joint hanging from the root, and
-    a frame ``forceqp_tool`` on joint n at the tool point c = t_f + E_f·tool_offset.
-
-    The configuration is the arm's θ (one velocity per joint). A prismatic joint's scale
-    parameter other than 1 cannot be drawn (θ itself would have to be scaled): ReplayError.
-    """
-    import pinocchio as pin
-
-    ch = robot.chain
-    p = np.asarray(params, float)
-    if p.shape != (len(ch.params),):
-        raise ReplayError(f"{len(p)} parameters for a robot with {len(ch.params)}")
-    model = pin.Model(robot.model)
-    n = model.njoints - 1
-    tool = np.zeros(3)
-    for k, (f, c, kind) in enumerate(zip(ch.param_frame, ch.param_comp, ch.param_kind)):
-        if kind == "scale":
-            if abs(p[k] - 1.0) > 1e-12:
-                raise ReplayError(f"parameter {ch.param_names[k]!r} = {p[k]:g}: a prismatic scale other "
-                                  "than 1 cannot be drawn")
-        elif int(f) == n:
-            tool[int(c)] = p[k]
-        else:
-            M = model.jointPlacements[int(f) + 1]
-            t = np.array(M.translation)
-            t[int(c)] = p[k]
-            model.jointPlacements[int(f) + 1] = pin.SE3(np.array(M.rotation), t)
-    Rb = np.eye(3) if base_rotation is None else np.asarray(base_rotation, float)
-    b = np.zeros(3) if base_position is None else np.asarray(base_position, float)
-    base = pin.SE3(Rb, b)
-    for j in range(1, model.njoints):
-        if model.parents[j] == 0:
-            model.jointPlacements[j] = base * model.jointPlacements[j]
-    model.addFrame(pin.Frame("forceqp_tool", n, 0, pin.SE3(np.array(ch.tool_rotation), tool),
-                             pin.FrameType.OP_FRAME))
-    return model
-
-
-def kinematic_model(robot: Any, params: np.ndarray, base_rotation: np.ndarray | None = None,
-                    base_position: np.ndarray | None = None):
-    """The Pinocchio model that draws ``robot`` with parameters p (module docstring); a URDF
-    robot's model with its base pose (:func:`urdf_drawing_model`)."""
+def kinematic_model(robot: Any, params: np.ndarray):
+    """The Pinocchio model that draws ``robot`` with parameters p (module docstring)."""
     import pinocchio as pin
 
     maker = getattr(robot, "pinocchio_model", None)
     if callable(maker):
-        return maker(np.asarray(params, float))
+        try:
+            return maker(np.asarray(params, float))
+        except ValueError as exc:  # e.g. a URDF prismatic scale other than 1
+            raise ReplayError(f"cannot draw robot {getattr(robot, 'name', '')!r}: {exc}") from None
     from .robots.iiwa_dh import IiwaKinematics, build_model
-    from .robots.urdf import UrdfRobot
 
     if isinstance(robot, IiwaKinematics):
         return build_model(np.asarray(params, float))
-    if isinstance(robot, UrdfRobot):
-        return urdf_drawing_model(robot, params, base_rotation, base_position)
     model = getattr(robot, "model", None)
     if isinstance(model, pin.Model):
         return model
@@ -242,8 +196,7 @@ def configuration(robot: Any, model: Any, theta: np.ndarray) -> np.ndarray:
     return q
 
 
-def arm_points(robot: Any, params: np.ndarray, thetas: np.ndarray, base_rotation: np.ndarray | None = None,
-               base_position: np.ndarray | None = None) -> tuple[np.ndarray, list[tuple[int, int]]]:
+def arm_points(robot: Any, params: np.ndarray, thetas: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Joint origins and tool point of the arm at each θ row, and the links between them.
 
     Returns ``points`` (K × (njoints + 1) × 3): point 0 is the model's base (Pinocchio's
@@ -255,7 +208,7 @@ def arm_points(robot: Any, params: np.ndarray, thetas: np.ndarray, base_rotation
     import pinocchio as pin
 
     params = np.asarray(params, float)
-    model = kinematic_model(robot, params, base_rotation, base_position)
+    model = kinematic_model(robot, params)
     data = model.createData()
     thetas = np.asarray(thetas, float)
     K = thetas.shape[0]
@@ -323,11 +276,7 @@ def scene_data(trace: Any, scenario: Any, fps: float = DEFAULT_FPS, solver: str 
     if len(rows) == 0:
         raise ReplayError("no trace row has finite joint angles and positions")
     thetas, x, xd = state[:, :n], state[:, n:n + 3], state[:, n + 3:]
-    from .robots.urdf import rpy_matrix
-
-    rb = scenario.robot
-    pts, links = arm_points(robot, true_params(scenario), thetas, rpy_matrix(rb.base_rpy),
-                            np.asarray(rb.base_position, float))
+    pts, links = arm_points(robot, true_params(scenario), thetas)
     force = trace["force_true_n"].to_numpy(float)[rows]
     force_d = trace["force_d_n"].to_numpy(float)[rows]
     normal = np.asarray(scenario.surface.normal, float)
