@@ -156,3 +156,63 @@ def test_bench_scheduler_that_cannot_be_reached_is_one_line_exit_2(tmp_path, cap
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "scheduler" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+# -- the adaptation-law axis (issue #13) and the physics plant's columns (issue #12) ---------
+
+
+def test_plan_crosses_the_laws_and_keeps_the_scenarios_own_law_unlabelled():
+    from forceqp.errors import ForceQPError
+
+    cells = bench.plan(["circle", "fixed-points"], ["reference"], ["default"], 0.1,
+                       laws=["chapter", "rls", "normalized"])
+    assert [(c.scenario, c.label) for c, _ in cells] == [
+        ("circle", "reference"), ("circle", "reference+rls"), ("circle", "reference+normalized"),
+        ("fixed-points", "reference"), ("fixed-points", "reference+rls"), ("fixed-points", "reference+normalized")]
+    assert [sc.controller.adaptation for _, sc in cells[:3]] == ["chapter", "rls", "normalized"]
+    assert len({bench.cell_fingerprint(c, sc) for c, sc in cells}) == 6
+    with pytest.raises(ForceQPError, match="nosuch"):
+        bench.plan(["circle"], ["reference"], ["default"], laws=["nosuch"])
+
+
+def test_bench_with_laws_writes_one_cell_per_law(tmp_path, capsys):
+    out = tmp_path / "laws"
+    assert main(["bench", "--scenarios", "circle", "--solvers", "reference", "--laws", "chapter", "rls",
+                 "--duration", "0.6", "--out", str(out), "--quiet", "--no-figures"]) == 0
+    df = metrics.read_summary(out / "summary.csv")
+    assert df["adaptation"].tolist() == ["chapter", "rls"] and set(df["solver"]) == {"reference"}
+    assert (out / "circle" / "reference+rls" / "cell.json").is_file()
+    assert not df.duplicated(["scenario", "solver", "adaptation"]).any()
+    # the two laws give different estimates (rls identifies k_p within the run: 5000 N/m)
+    assert df["kp_hat_final"].iloc[0] != df["kp_hat_final"].iloc[1]
+    readme = (out / "README.md").read_text()
+    assert "## Beyond the chapter: adaptation laws" in readme and "| circle | rls | reference |" in readme
+
+
+def test_force_settle_after_contact_on_a_known_trace():
+    t = np.arange(0, 2.0, 0.001)
+    f = np.where(t < 0.25, 0.0, 20.0)
+    f[(t >= 0.25) & (t < 0.6)] = 25.0        # outside the 1 N band until 0.6 s
+    f[np.isclose(t, 0.7)] = 22.0             # one last excursion at 0.7 s
+    tr = pd.DataFrame({"t": t, "force_true_n": f, "force_d_n": 20.0})
+    assert bench.force_settle_after_contact(tr) == pytest.approx(0.701 - 0.25, abs=1e-9)
+    assert np.isnan(bench.force_settle_after_contact(tr.assign(force_true_n=0.0)))
+
+
+def test_physics_cell_summary_reads_the_measured_velocity(tmp_path):
+    """On circle-mujoco the summary's velocity columns come from the measured θ̇ (trace columns
+    qdot_norm, qdot_track_err), recomputed here with numpy; the trace's dtheta_* hold the command."""
+    row = bench.run_cell(bench.Cell("circle-mujoco", "reference", duration=0.7), tmp_path)
+    trace = pd.read_csv(tmp_path / "trace.csv")
+    assert row["plant"] == "mujoco" and row["robot"] == "iiwa-dh"
+    w = trace[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    assert row["peak_qdot_norm"] == pytest.approx(trace["qdot_norm"].max(), rel=1e-12)
+    assert row["peak_qdot_norm"] != pytest.approx(np.sqrt((w * w).sum(axis=1)).max(), rel=1e-6)
+    late = trace["t"] >= 0.1 - 1e-9
+    assert row["qdot_track_err_max"] == pytest.approx(trace.loc[late, "qdot_track_err"].max(), rel=1e-12)
+    assert row["qdot_track_err_max"] > 0
+    f = trace["force_true_n"].to_numpy()
+    k = int(np.argmax(f > 0))
+    window = (trace["t"] >= trace["t"][k]) & (trace["t"] <= trace["t"][k] + 0.5 + 1e-9)
+    assert row["impact_peak_n"] == pytest.approx(trace.loc[window, "force_true_n"].max(), rel=1e-12)
+    assert row["max_velocity_violation_rad_s"] == pytest.approx(trace["velocity_violation"].max(), rel=1e-12)

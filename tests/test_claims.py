@@ -131,3 +131,65 @@ def test_robot_scenarios_beside_the_chapters_do_not_change_its_verdicts():
         cells[("panda-circle", "rnn")], scenario_info={"name": "panda-circle", "stiffness": 5000.0,
                                                        "damping": 20.0})})
     assert ("panda-circle", "rnn") in ev.cells and ("panda-circle", "pjmi") not in ev.cells
+
+
+def _physics(rows, cells, good: bool):
+    """MuJoCo copies of the circle cells (``circle-mujoco``); ``good``: they settle in 1 s."""
+    out_rows, out_cells = list(rows), dict(cells)
+    for lab in LABELS:
+        r = dict(next(r for r in rows if r["scenario"] == "circle" and r["solver"] == lab))
+        r.update(scenario="circle-mujoco", plant="mujoco", settle_time_s=0.5 if good else 4.0)
+        out_rows.append(r)
+        m = cells[("circle", lab)]
+        out_cells[("circle-mujoco", lab)] = dict(m, scenario_info=dict(m["scenario_info"], name="circle-mujoco",
+                                                                        plant="mujoco"))
+    return out_rows, out_cells
+
+
+def test_under_physics_is_recomputed_on_the_mujoco_runs_only():
+    from forceqp.report import claim_table
+
+    rows, cells = matrix(good=True)
+    circle = "On the circle, position and orientation errors converge within 1 s"
+    # no physics run: every claim "not run" under physics
+    assert {f.verdict for _, f in claims.evaluate_physics(rows, cells)} == {claims.NOT_RUN}
+    for good, want in ((True, claims.SUPPORTED), (False, claims.NOT_SUPPORTED)):
+        prow, pcells = _physics(rows, cells, good)
+        phys = {c.says: f.verdict for c, f in claims.evaluate_physics(prow, pcells)}
+        assert phys[circle] == want                      # circle-mujoco judged as circle
+        assert phys["Settling takes ≈ 0.5 s in fixed-points"] == claims.NOT_RUN
+        # the kinematic verdicts ignore the physics runs
+        assert {f.verdict for _, f in claims.evaluate(prow, pcells)} == {claims.SUPPORTED}
+    table = claim_table(*_physics(rows, cells, False))
+    assert table.splitlines()[0] == "| claim | where | verdict | under physics |"
+    assert f"| {circle} | §3.4.3 (2) | supported | not supported |" in table
+
+
+def test_other_laws_are_not_the_chapters_claims():
+    rows, cells = matrix(good=True)
+    bad_rows, bad_cells = matrix(good=False)
+    for r in bad_rows:
+        r["adaptation"] = "rls"
+    rows += [dict(r, solver=r["solver"]) for r in bad_rows]
+    cells.update({(s, lab + "+rls"): dict(m, scenario_info=dict(m["scenario_info"], adaptation="rls"))
+                  for (s, lab), m in bad_cells.items()})
+    assert {f.verdict for _, f in claims.evaluate(rows, cells)} == {claims.SUPPORTED}
+
+
+def test_the_laws_section_is_computed_from_rows_and_records():
+    from forceqp.report import law_lines
+
+    rows, cells = [], {}
+    for law, kp, rmse, t1 in (("chapter", 4600.0, 0.9, float("nan")), ("rls", 5001.0, 0.01, 0.04)):
+        for solver in ("reference", "rnn", "osqp"):
+            lab = solver if law == "chapter" else f"{solver}+{law}"
+            rows.append({"scenario": "circle", "solver": solver, "profile": "default", "adaptation": law,
+                         "force_rmse_n": rmse, "kp_hat_final": kp})
+            cells[("circle", lab)] = {"label": lab, "solver": solver, "profile": "default",
+                                      "scenario_info": {"name": "circle", "stiffness": 5000.0, "adaptation": law},
+                                      "stats": {"force_within_1N_after_contact_s": t1}}
+    text = "\n".join(law_lines(rows, cells))
+    assert "| circle | chapter | reference | 0.9 | nan | -400 | 0.08 |" in text
+    assert "| circle | rls | rnn | 0.01 | 0.04 | 1 | 0.0002 |" in text
+    assert "osqp" not in text.split("Not run")[0]                    # reference and rnn only
+    assert "`circle/normalized/reference`, `circle/normalized/rnn`" in text

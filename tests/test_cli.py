@@ -18,14 +18,18 @@ from forceqp.scenario import load_scenario, shipped_scenarios
 from forceqp.trace import COLUMNS, columns
 
 #: summary.csv's columns, copied literally from the bench issue (#4, "summary.csv — exact columns"),
-#: not from the code's own constant; `robot` right after `scenario` was added by issue #11
-#: ("the summary gains a `robot` column right after `scenario`").
+#: not from the code's own constant, with the columns later issues added where they say:
+#: `robot` right after `scenario` (issue #11); `plant` right after `robot`, `impact_peak_n` after
+#: `force_err_max_n`, `qdot_track_err_max` after `peak_qdot_norm` (issue #12, physics plant);
+#: `adaptation` right after `profile` (issue #13, adaptation laws).
 ISSUE_SUMMARY_COLUMNS = (
-    "scenario, robot, solver, profile, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, ori_rmse_rad, "
-    "force_rmse_n, force_err_max_n, settle_time_s, max_angle_violation_rad, max_velocity_violation_rad_s, "
+    "scenario, robot, plant, solver, profile, adaptation, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, "
+    "ori_rmse_rad, force_rmse_n, force_err_max_n, impact_peak_n, settle_time_s, max_angle_violation_rad, "
+    "max_velocity_violation_rad_s, "
     "violation_steps, infeasible_steps, fallback_steps, failures, eq_residual_median, eq_residual_max, "
     "sol_err_median, sol_err_max, obj_gap_median, solve_us_median, solve_us_p99, solve_us_max, setup_us, "
-    "step_us_median, deadline_misses, peak_qdot_norm, kp_hat_final, kd_hat_final, lengths_err_final_m"
+    "step_us_median, deadline_misses, peak_qdot_norm, qdot_track_err_max, kp_hat_final, kd_hat_final, "
+    "lengths_err_final_m"
 ).split(", ")
 #: meta.json's keys, literally from the bench issue.
 ISSUE_META_KEYS = ["forceqp", "git_commit", "python", "packages", "cpu", "cores", "command", "started",
@@ -315,3 +319,18 @@ def test_run_a_shipped_robot_scenario_with_figures(tmp_path, scenario):
     df = _check_summary_file(out / "summary.csv", 1)
     assert df.loc[0, "robot"] == scenario.split("-")[0]
     assert _is_png(out / "figures" / f"{scenario}.png")
+
+
+def test_laws_lists_the_three_laws_of_issue_13(capsys):
+    assert main(["laws"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    # literally the laws issue #13 names, one line each with a description
+    assert [ln.split()[0] for ln in lines] == ["chapter", "normalized", "rls"]
+    assert all(len(ln.split()) > 3 for ln in lines)
+
+
+def test_bench_with_an_unknown_law_is_one_line_exit_2(tmp_path, capsys):
+    assert main(["bench", "--scenarios", "circle", "--laws", "nosuch", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "nosuch" in err and "rls" in err
+    assert not (tmp_path / "o").exists()

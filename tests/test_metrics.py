@@ -270,3 +270,47 @@ def test_regressor_error_on_a_urdf_arm_matches_finite_differences_of_the_tool_po
     # the D-H default on a URDF trace is refused with the counts, never a broadcast error
     with pytest.raises(ValueError, match="6 joints"):
         metrics.regressor_error(df, p)
+
+
+# -- physics plant columns (issue #12) -------------------------------------------------------
+
+
+def _contact_trace() -> pd.DataFrame:
+    df = synthetic_trace(2.0)
+    t = df["t"].to_numpy()
+    # first contact at t = 0.3 s; a 90 N spike at 0.55 s (inside the 0.5 s window), 150 N at
+    # 0.81 s (outside it), 20 N otherwise
+    f = np.where(t < 0.3 - 1e-12, 0.0, 20.0)
+    f[np.isclose(t, 0.55)] = 90.0
+    f[np.isclose(t, 0.81)] = 150.0
+    df["force_true_n"] = f
+    df["force_d_n"] = 20.0
+    rng = np.random.default_rng(5)
+    for i in range(1, 8):
+        df[f"dtheta_{i}"] = rng.uniform(-0.1, 0.1, len(df))
+    df["qdot_norm"] = 0.5
+    df.loc[1000, "qdot_norm"] = 3.0          # the measured speed's peak, above every command's
+    df["qdot_track_err"] = 1e-4
+    df.loc[50, "qdot_track_err"] = 0.7       # t = 0.05 s: inside the skipped 0.1 s
+    df.loc[1500, "qdot_track_err"] = 2e-3
+    return df
+
+
+def test_impact_peak_is_the_largest_true_force_in_the_half_second_after_first_contact():
+    row = metrics.summarize(_contact_trace(), info(T=2.0), solver="s", profile="default")
+    assert row["impact_peak_n"] == 90.0
+    never = synthetic_trace(1.0)
+    assert math.isnan(metrics.summarize(never, info(T=1.0), solver="s", profile="default")["impact_peak_n"])
+
+
+def test_velocity_columns_read_the_measured_speed_on_the_physics_plant_only():
+    df = _contact_trace()
+    w = df[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
+    kin = metrics.summarize(df, dict(info(T=2.0), plant="kinematic"), solver="s", profile="default")
+    phy = metrics.summarize(df, dict(info(T=2.0), plant="mujoco"), solver="s", profile="default")
+    assert kin["peak_qdot_norm"] == pytest.approx(np.sqrt((w * w).sum(axis=1)).max(), rel=1e-12)
+    assert phy["peak_qdot_norm"] == 3.0 and phy["plant"] == "mujoco" and kin["plant"] == "kinematic"
+    # after the first 0.1 s only
+    assert kin["qdot_track_err_max"] == phy["qdot_track_err_max"] == 2e-3
+    assert math.isnan(metrics.summarize(synthetic_trace(0.5).drop(columns=["qdot_track_err"]), info(T=0.5),
+                                        solver="s", profile="default")["qdot_track_err_max"])

@@ -250,3 +250,21 @@ def test_sweep_on_a_six_joint_arm_writes_its_columns(tmp_path):
     assert row["error"] == "" and row["robot"] == "ur5e" and row["steps"] == 50
     smp = sweep.draw_samples(sc, 1, seed=0)[0]
     assert [row[f"theta0_{j}"] for j in range(1, 7)] == pytest.approx(list(smp.theta0), rel=1e-15)
+
+
+def test_sweep_with_laws_runs_each_sample_with_each_law(tmp_path):
+    res = sweep.run_sweep("circle", 2, ["reference"], tmp_path, duration=0.3, seed=3, jobs=1,
+                          laws=["chapter", "rls"])
+    df = read(tmp_path)
+    assert df[["sample", "adaptation"]].values.tolist() == [[0, "chapter"], [0, "rls"], [1, "chapter"], [1, "rls"]]
+    # the same sampled truth for both laws of a sample, different estimates
+    for i in (0, 1):
+        g = df[df["sample"] == i]
+        assert g["stiffness_true"].nunique() == 1 and g["kp_hat_final"].nunique() == 2
+    rob = res.robustness
+    assert rob[["solver", "adaptation"]].values.tolist() == [["reference", "chapter"], ["reference", "rls"]]
+    assert (rob["n"] == 2).all()
+    reading = (tmp_path / "READING.md").read_text()
+    assert "| reference+chapter |" in reading and "| reference+rls |" in reading
+    with pytest.raises(Exception, match="nosuch"):
+        sweep.run_sweep("circle", 1, ["reference"], tmp_path / "b", duration=0.1, laws=["nosuch"])

@@ -6,8 +6,9 @@ outside the timed step). Cells are :class:`forceqp.runner.Task` s: they run thro
 :func:`forceqp.runner.execute` (in this process for ``jobs = 1``, on local processes, or on a
 Dask cluster with ``scheduler``), longest first, with one progress display. The worker only
 simulates (:func:`simulate_cell`); this process writes each cell's folder
-``DIR/<scenario>/<solver>/`` (``<solver>@<profile>`` for a profile other than ``default``;
-characters other than ``[A-Za-z0-9-_.@]`` become ``_``), in this order, each file atomically:
+``DIR/<scenario>/<solver>/`` (``<solver>@<profile>`` for a profile other than ``default``,
+``…+<law>`` for an adaptation law other than the scenario's own, ``--laws``; characters other
+than ``[A-Za-z0-9-_.@+]`` become ``_``), in this order, each file atomically:
 
     trace.csv     the trace, exactly :func:`forceqp.trace.columns` (n, n_params) of the arm
     derived.csv   per step: t, pos_err_t_m (tangential error), sol_err, obj_gap, ya_err2
@@ -57,7 +58,9 @@ ARTIFACTS = ("trace.csv", "summary.csv")
 
 @dataclass(frozen=True)
 class Cell:
-    """One run of the matrix. ``scenario`` is a shipped name or a TOML path."""
+    """One run of the matrix. ``scenario`` is a shipped name or a TOML path; ``law`` an
+    adaptation law replacing the scenario's own (None: the scenario's ``[controller]
+    adaptation``; :func:`plan` stores None when the law asked for is the scenario's own)."""
 
     scenario: str
     solver: str
@@ -66,11 +69,22 @@ class Cell:
     dt: float | None = None
     settings: Mapping[str, Any] = field(default_factory=dict)
     relaxed: bool = False
+    law: str | None = None
 
     @property
     def label(self) -> str:
-        """Backend label in tables and legends: the solver, plus ``@profile`` if not default."""
-        return self.solver if self.profile == "default" else f"{self.solver}@{self.profile}"
+        """Backend label in tables and legends: the solver, plus ``@profile`` if not default,
+        plus ``+law`` when the cell runs another adaptation law than its scenario's own."""
+        base = self.solver if self.profile == "default" else f"{self.solver}@{self.profile}"
+        return base if self.law is None else f"{base}+{self.law}"
+
+    def load(self) -> Any:
+        """The effective scenario: overrides and law applied."""
+        from .adaptation import with_law
+        from .scenario import load_scenario
+
+        return with_law(load_scenario(self.scenario).with_overrides(duration=self.duration, dt=self.dt),
+                        self.law)
 
     def folder(self, scenario_name: str) -> str:
         return f"{runner.safe_name(scenario_name)}/{runner.safe_name(self.label)}"
@@ -115,6 +129,7 @@ def _claim_stats(trace: Any, info: Mapping[str, Any], e_t: np.ndarray) -> dict[s
     out["ori_settle_0.01rad_s"] = metrics.settle_time(t, ori, starts, band=0.01)
     ferr = np.abs(np.asarray(trace["force_true_n"], float) - np.asarray(trace["force_d_n"], float))
     out["force_settle_1N_s"] = metrics.settle_time(t, ferr, [0.0], band=1.0)
+    out["force_within_1N_after_contact_s"] = force_settle_after_contact(trace)
     # estimate drift over the last 20 % of the run
     drift = {}
     if t.size:
@@ -133,16 +148,30 @@ def _claim_stats(trace: Any, info: Mapping[str, Any], e_t: np.ndarray) -> dict[s
     return out
 
 
+def force_settle_after_contact(trace: Any, band: float = 1.0) -> float:
+    """Time (s) from the first contact (first step with F_true > 0) until |F_true − F_d| stays
+    below ``band`` (N) to the end of the run: 0 if it never leaves the band after contact,
+    NaN without contact or when the last step is outside the band
+    (:func:`forceqp.metrics.settle_time` on the steps from the first contact)."""
+    t = np.asarray(trace["t"], float)
+    f = np.asarray(trace["force_true_n"], float)
+    touch = np.nonzero(f > 0.0)[0]
+    if not touch.size:
+        return math.nan
+    k = int(touch[0])
+    ferr = np.abs(f - np.asarray(trace["force_d_n"], float))
+    return metrics.settle_time(t[k:], ferr[k:], [float(t[k])], band=band)
+
+
 def simulate_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell (the task function: no file access) and return what its folder holds:
     ``trace`` (DataFrame), ``derived`` (columns), ``row`` (summary row) and ``meta``."""
     from .accuracy import AccuracyObserver
-    from .scenario import load_scenario
     from .loop import Simulation
     from .loop.assemble import robot_model
 
     t_start = time.perf_counter()
-    sc = load_scenario(cell.scenario).with_overrides(duration=cell.duration, dt=cell.dt)
+    sc = cell.load()
     sim = Simulation(sc, cell.solver, profile=cell.profile, settings=dict(cell.settings),
                      relaxed=cell.relaxed)
     acc = AccuracyObserver(sc.steps)
@@ -165,6 +194,7 @@ def simulate_cell(cell: Cell) -> dict[str, Any]:
         "label": cell.label,
         "solver": cell.solver,
         "profile": cell.profile,
+        "law": cell.law,
         "is_qp_solver": bool(sim.backend.is_qp_solver),
         "scenario_info": info,
         "settings": dict(trace.attrs.get("settings", {})),
@@ -192,9 +222,7 @@ def write_cell(store: runner.Store, task: runner.Task, result: Mapping[str, Any]
 
 def run_cell(cell: Cell, out_dir: str | os.PathLike) -> dict[str, Any]:
     """Run one cell in this process and write its files into ``out_dir``; return its row."""
-    from .scenario import load_scenario
-
-    sc = load_scenario(cell.scenario).with_overrides(duration=cell.duration, dt=cell.dt)
+    sc = cell.load()
     result = simulate_cell(cell)  # bad solver, profile or settings raise here, before any write
     store = runner.Store(fio.ensure_dir(out_dir))
     write_cell(store, cell_task(cell, sc), result)
@@ -231,14 +259,27 @@ class BenchResult:
 
 def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequence[str],
          duration: float | None = None, dt: float | None = None,
-         settings: Mapping[str, Any] | None = None) -> list[tuple[Cell, Any]]:
+         settings: Mapping[str, Any] | None = None,
+         laws: Sequence[str] | None = None) -> list[tuple[Cell, Any]]:
     """Validate everything the matrix needs and return its (cell, scenario) pairs.
 
-    Loads every scenario and builds every backend once (unknown names, profiles or settings
-    raise their :class:`~forceqp.errors.ForceQPError` here, before anything is written).
+    Loads every scenario and builds every backend once (unknown names, profiles, settings or
+    laws raise their :class:`~forceqp.errors.ForceQPError` here, before anything is written).
+    ``laws``: the adaptation-law axis (None: each scenario's own law); the order of the matrix
+    is scenario × backend × profile × law.
     """
-    from . import solvers
+    from . import adaptation, solvers
+    from .errors import SettingError
     from .scenario import load_scenario
+
+    law_list: list[str | None] = [None]
+    if laws:
+        law_list = list(dict.fromkeys(laws))
+        for law in law_list:
+            try:
+                adaptation.get(law)
+            except ValueError as exc:
+                raise SettingError(f"--laws: {exc}") from None
 
     loaded = []
     for s in scenarios:
@@ -258,7 +299,10 @@ def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequen
     for s, sc in loaded:
         for name in solver_names:
             for p in profiles:
-                cells.append((Cell(s, name, p, duration, dt, dict(settings or {})), sc))
+                for law in law_list:
+                    own = law is None or law == sc.controller.adaptation
+                    cell = Cell(s, name, p, duration, dt, dict(settings or {}), law=None if own else law)
+                    cells.append((cell, sc if own else adaptation.with_law(sc, law)))
     return cells
 
 
@@ -266,8 +310,12 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
               profiles: Sequence[str] = ("default",), duration: float | None = None,
               out: str | os.PathLike = "results", jobs: int | None = None, rerun: bool = False,
               quiet: bool = False, figures: bool = True, command: str | None = None,
-              stream: TextIO | None = None, scheduler: str | None = None) -> BenchResult:
+              stream: TextIO | None = None, scheduler: str | None = None,
+              laws: Sequence[str] | None = None) -> BenchResult:
     """Run the matrix (see module docstring); return the rows and what ran.
+
+    ``laws``: adaptation laws to run every (scenario, backend, profile) with (None: each
+    scenario's own; :mod:`forceqp.adaptation`).
 
     ``jobs``: local worker processes (default 1: in this process); ``scheduler``: address of a
     Dask scheduler (``tcp://host:port``) to run the cells on instead (``jobs`` then caps the
@@ -288,7 +336,7 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
         raise ForceQPError(f"--jobs must be >= 1, got {jobs}")
     if jobs is None and not scheduler:
         jobs = 1
-    cells = plan(scenarios, solver_names, profiles, duration)
+    cells = plan(scenarios, solver_names, profiles, duration, laws=laws)
     fio.check_writable_target(out)
     runner.check_scheduler(scheduler)
     out = fio.ensure_dir(out)

@@ -270,23 +270,66 @@ CLAIMS: tuple[Claim, ...] = (
 
 
 CHAPTER_ROBOT = "iiwa-dh"
+CHAPTER_LAW = "chapter"
+KINEMATIC = "kinematic"
+#: The physics plant whose runs give the "under physics" verdicts.
+PHYSICS = "mujoco"
+#: A physics scenario counts as the chapter scenario of its name without this suffix
+#: (``circle-mujoco`` → ``circle``).
+PHYSICS_SUFFIX = "-mujoco"
+
+
+def _info_of(m: Mapping[str, Any]) -> Mapping[str, Any]:
+    return m.get("scenario_info", {}) or {}
+
+
+def _select(rows: Sequence[Mapping[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]],
+            plant: str) -> tuple[list[Mapping[str, Any]], dict[tuple[str, str], Mapping[str, Any]]]:
+    """Rows and cells of the chapter's arm and law on ``plant`` (a field missing from an older
+    record counts as the chapter's: it predates other arms, laws and plants)."""
+    def ok(robot: Any, law: Any, pl: Any) -> bool:
+        return str(robot) == CHAPTER_ROBOT and str(law) == CHAPTER_LAW and str(pl) == plant
+
+    keep_rows = [r for r in rows if ok(r.get("robot", CHAPTER_ROBOT), r.get("adaptation", CHAPTER_LAW),
+                                       r.get("plant", KINEMATIC))]
+    keep_cells = {k: m for k, m in cells.items()
+                  if ok(_info_of(m).get("robot", CHAPTER_ROBOT), _info_of(m).get("adaptation", CHAPTER_LAW),
+                        _info_of(m).get("plant", KINEMATIC))}
+    return keep_rows, keep_cells
 
 
 def chapter_evidence(rows: Sequence[Mapping[str, Any]],
                      cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> Evidence:
-    """The evidence on the chapter's arm only: rows whose ``robot`` and cells whose
-    ``scenario_info["robot"]`` is ``iiwa-dh`` (a record without the field counts as the
-    chapter's: it predates other arms). The robot scenarios beside the chapter's are not the
-    chapter's claims."""
-    keep_rows = [r for r in rows if str(r.get("robot", CHAPTER_ROBOT)) == CHAPTER_ROBOT]
-    keep_cells = {k: m for k, m in cells.items()
-                  if str(m.get("scenario_info", {}).get("robot", CHAPTER_ROBOT)) == CHAPTER_ROBOT}
-    return Evidence(keep_rows, keep_cells)
+    """The evidence the chapter's claims are about: its arm (``robot`` = iiwa-dh), its law
+    (``adaptation`` = chapter) and its idealised plant (``plant`` = kinematic). The robot
+    scenarios, other laws and the physics plant beside them are not the chapter's claims."""
+    return Evidence(*_select(rows, cells, KINEMATIC))
+
+
+def physics_evidence(rows: Sequence[Mapping[str, Any]],
+                     cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> Evidence:
+    """The same selection on the MuJoCo plant, each scenario renamed to its chapter scenario
+    (:data:`PHYSICS_SUFFIX` dropped: ``circle-mujoco`` is judged as ``circle``), so every claim's
+    judge runs unchanged on the physics runs."""
+    def base(name: str) -> str:
+        return name[: -len(PHYSICS_SUFFIX)] if name.endswith(PHYSICS_SUFFIX) else name
+
+    keep_rows, keep_cells = _select(rows, cells, PHYSICS)
+    return Evidence([dict(r, scenario=base(str(r["scenario"]))) for r in keep_rows],
+                    {(base(s), lab): m for (s, lab), m in keep_cells.items()})
 
 
 def evaluate(rows: Sequence[Mapping[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]],
              claims: Sequence[Claim] = CLAIMS) -> list[tuple[Claim, Finding]]:
-    """Every claim with its finding on this evidence (the chapter's arm only,
+    """Every claim with its finding on this evidence (the chapter's arm, law and plant only,
     :func:`chapter_evidence`)."""
     ev = chapter_evidence(rows, cells)
+    return [(c, c.evaluate(ev)) for c in claims]
+
+
+def evaluate_physics(rows: Sequence[Mapping[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]],
+                     claims: Sequence[Claim] = CLAIMS) -> list[tuple[Claim, Finding]]:
+    """Every claim recomputed on the MuJoCo runs of the chapter's arm and law
+    (:func:`physics_evidence`); "not run" where no physics run has the claim's cells."""
+    ev = physics_evidence(rows, cells)
     return [(c, c.evaluate(ev)) for c in claims]

@@ -30,14 +30,25 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
   from the accuracy records (NaN without them);
 * solve_us_* from the backend's own solve time; step_us_median over the whole control step
   (accuracy checks excluded); deadline_misses = steps with step_us > ``CRITERIA.deadline_us``;
-* peak_qdot_norm = max_k ‖ω_k‖₂; kp_hat_final, kd_hat_final = the last step's estimates;
+* impact_peak_n = the largest true contact force F_true over the :data:`IMPACT_WINDOW_S` (0.5 s)
+  after the first contact (the first step with F_true > 0; NaN without contact);
+* peak_qdot_norm = max_k ‖ω_k‖₂ on the kinematic plant (where θ̇ is the command); on a plant
+  that measures θ̇ (``plant`` = ``mujoco``) max_k ‖θ̇_k‖₂ of the measured velocity (trace
+  column ``qdot_norm``); max_velocity_violation_rad_s likewise reads the trace's
+  ``velocity_violation``, which the loop computes on the measured θ̇ there;
+* qdot_track_err_max = max_k max_i |θ̇_k,i − ω_k−1,i| (trace column ``qdot_track_err``: the
+  measured velocity against the command held over the previous period) over t ≥
+  :data:`TRACK_SKIP_S` (0.1 s); 0 on the kinematic plant; NaN for a trace without the column;
+* kp_hat_final, kd_hat_final = the last step's estimates;
   lengths_err_final_m = ‖p̂_final − p_true‖∞ over the arm's learnable kinematic parameters
   (the chapter's four lengths on ``iiwa-dh``; the URDF placement components otherwise).
 
 Any arm: the joint count n and the parameter count n_params are read from the trace's own
 columns (``theta_1..theta_n``, ``a_hat_1..a_hat_n_params``, :func:`trace_dims`); ``robot`` is
 the robot model's name (``iiwa-dh``, ``iiwa14``, ``panda``, ``ur5e``, or the URDF's robot name
-for ``model = "urdf"``).
+for ``model = "urdf"``); ``plant`` the scenario's ``[plant] type`` (``kinematic``, ``mujoco``);
+``adaptation`` the adaptation law that ran (``[controller] adaptation``: ``chapter``,
+``normalized``, ``rls``).
 
 :func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with the scenario's robot model.
 """
@@ -53,15 +64,19 @@ import numpy as np
 from .criteria import CRITERIA
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
-    "scenario", "robot", "solver", "profile", "task", "dt", "duration", "steps",
-    "pos_rmse_m", "pos_err_max_m", "ori_rmse_rad", "force_rmse_n", "force_err_max_n",
+    "scenario", "robot", "plant", "solver", "profile", "adaptation", "task", "dt", "duration", "steps",
+    "pos_rmse_m", "pos_err_max_m", "ori_rmse_rad", "force_rmse_n", "force_err_max_n", "impact_peak_n",
     "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
     "violation_steps", "infeasible_steps", "fallback_steps", "failures",
     "eq_residual_median", "eq_residual_max", "sol_err_median", "sol_err_max", "obj_gap_median",
     "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
-    "deadline_misses", "peak_qdot_norm", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
+    "deadline_misses", "peak_qdot_norm", "qdot_track_err_max", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
 )
-STRING_COLUMNS = ("scenario", "robot", "solver", "profile", "task")
+#: s after the first contact over which impact_peak_n is taken.
+IMPACT_WINDOW_S = 0.5
+#: s from the start skipped by qdot_track_err_max (the servos' start-up).
+TRACK_SKIP_S = 0.1
+STRING_COLUMNS = ("scenario", "robot", "plant", "solver", "profile", "adaptation", "task")
 INT_COLUMNS = ("steps", "violation_steps", "infeasible_steps", "fallback_steps", "failures",
                "deadline_misses")
 #: dtype of every summary column ("str", "int64" or "float64").
@@ -122,6 +137,8 @@ def scenario_info(scenario: Any) -> dict[str, Any]:
     return {
         "name": scenario.name,
         "robot": robot_name(scenario),
+        "plant": str(getattr(getattr(scenario, "plant", None), "type", "kinematic")),
+        "adaptation": str(getattr(scenario.controller, "adaptation", "chapter")),
         "n": int(rb.n),
         "n_params": int(len(rb.lengths)),
         "param_names": [str(v) for v in rb.param_names],
@@ -242,6 +259,22 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
     solve_us = np.asarray(trace["solve_us"], float)
     step_us = np.asarray(trace["step_us"], float)
     eq = np.asarray(trace["eq_residual"], float)
+    f_true = np.asarray(trace["force_true_n"], float)
+    touch = np.nonzero(f_true > 0.0)[0]
+    if touch.size:
+        t_c = t[touch[0]]
+        impact = _max(f_true[(t >= t_c - 1e-12) & (t <= t_c + IMPACT_WINDOW_S + 1e-9)])
+    else:
+        impact = math.nan
+    measured = str(info.get("plant", "kinematic")) != "kinematic"
+    if measured and "qdot_norm" in _column_names(trace):
+        qdot_peak = _max(np.asarray(trace["qdot_norm"], float)) if steps else math.nan
+    else:
+        qdot_peak = float(np.max(np.linalg.norm(omega, axis=1))) if steps else math.nan
+    if "qdot_track_err" in _column_names(trace):
+        track = _max(np.asarray(trace["qdot_track_err"], float)[t >= TRACK_SKIP_S - 1e-9])
+    else:
+        track = math.nan
     if setup_us is None:
         attrs = getattr(trace, "attrs", {}) or {}
         setup_us = float(attrs.get("setup_us", math.nan))
@@ -264,8 +297,10 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
     row: dict[str, Any] = {
         "scenario": str(info["name"]),
         "robot": str(info.get("robot", "iiwa-dh")),
+        "plant": str(info.get("plant", "kinematic")),
         "solver": str(solver),
         "profile": str(profile),
+        "adaptation": str(info.get("adaptation", "chapter")),
         "task": str(info["task"]),
         "dt": float(info["dt"]),
         "duration": float(info["duration"]),
@@ -275,6 +310,7 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "ori_rmse_rad": _rms(ori[ss]),
         "force_rmse_n": _rms(ferr[ss]),
         "force_err_max_n": _max(ferr[ss]),
+        "impact_peak_n": impact,
         "settle_time_s": settle_time(t, e_t, info["segment_starts"]),
         "max_angle_violation_rad": _max(angle_v),
         "max_velocity_violation_rad_s": _max(vel_v),
@@ -293,7 +329,8 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "setup_us": float(setup_us),
         "step_us_median": _median(step_us),
         "deadline_misses": int(np.count_nonzero(step_us > CRITERIA.deadline_us)),
-        "peak_qdot_norm": float(np.max(np.linalg.norm(omega, axis=1))) if steps else math.nan,
+        "peak_qdot_norm": qdot_peak,
+        "qdot_track_err_max": track,
         "kp_hat_final": last["kp_hat"],
         "kd_hat_final": last["kd_hat"],
         "lengths_err_final_m": lengths_err,

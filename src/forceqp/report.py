@@ -1,8 +1,13 @@
 """``README.md`` of a bench folder, generated from its CSV/JSON files (never hand-edited).
 
-Sections: how it was made (command, wall time, machine), the summary table, the figures, and
-"The chapter's claims": for each claim of :data:`forceqp.claims.CLAIMS` its verdict computed
-from the data, our numbers, and how it is measured (with its thresholds).
+Sections: how it was made (command, wall time, machine), the summary table, the figures,
+"The chapter's claims": a table with each claim of :data:`forceqp.claims.CLAIMS`, its verdict on
+the chapter's kinematic plant and "under physics" (recomputed on the MuJoCo runs,
+:func:`forceqp.claims.evaluate_physics`), then our numbers and how each is measured (with its
+thresholds); and "Beyond the chapter: adaptation laws" (:func:`law_lines`): every scenario of
+the folder × law × {reference, rnn} with the force RMSE after settle, the time after first
+contact until |F − F_d| stays below 1 N, and the final K̂p error, all computed from the rows
+and the cells' records.
 
 Files ``DIR/sections/*.md`` (e.g. the robustness sweep's reading) are appended verbatim.
 """
@@ -15,10 +20,16 @@ from typing import Any, Iterable, Mapping
 
 from . import io as fio
 
-TABLE_COLUMNS = ("scenario", "robot", "solver", "profile", "pos_rmse_m", "ori_rmse_rad", "force_rmse_n",
+TABLE_COLUMNS = ("scenario", "robot", "plant", "solver", "profile", "adaptation", "pos_rmse_m", "ori_rmse_rad", "force_rmse_n",
                  "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
                  "violation_steps", "failures", "fallback_steps", "sol_err_median", "solve_us_median",
                  "solve_us_p99", "step_us_median", "deadline_misses", "peak_qdot_norm")
+#: The laws and backends of the "Beyond the chapter" section (issue #13).
+LAW_SECTION_LAWS = ("chapter", "normalized", "rls")
+LAW_SECTION_SOLVERS = ("reference", "rnn")
+#: The command that fills that section for every shipped scenario.
+LAW_SECTION_COMMAND = ("forceqp bench --laws chapter normalized rls --solvers reference rnn "
+                       "--jobs 2 --out DIR")
 
 
 def _g(v: Any, digits: int = 3) -> str:
@@ -44,11 +55,77 @@ def _table(rows: Iterable[Mapping[str, Any]], cols: Iterable[str]) -> str:
 
 
 def claim_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> list[str]:
-    """Markdown, one item per claim of :data:`forceqp.claims.CLAIMS`, with its computed verdict."""
-    from .claims import evaluate
+    """Markdown, one item per claim of :data:`forceqp.claims.CLAIMS`, with its computed verdict
+    and, where the folder has MuJoCo runs, the verdict under physics."""
+    from .claims import NOT_RUN, evaluate, evaluate_physics
 
-    return [f"**{c.says} ({c.where})** — {f.verdict}: {f.numbers}. Measured: {c.how()}."
-            for c, f in evaluate(rows, cells)]
+    out = []
+    for (c, f), (_, fp) in zip(evaluate(rows, cells), evaluate_physics(rows, cells)):
+        text = f"**{c.says} ({c.where})** — {f.verdict}: {f.numbers}."
+        if fp.verdict != NOT_RUN:
+            text += f" Under physics (MuJoCo): {fp.verdict}: {fp.numbers}."
+        out.append(text + f" Measured: {c.how()}.")
+    return out
+
+
+def claim_table(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> str:
+    """The claims as a Markdown table: claim, where, verdict (kinematic plant), under physics."""
+    from .claims import evaluate, evaluate_physics
+
+    out = ["| claim | where | verdict | under physics |", "|---|---|---|---|"]
+    for (c, f), (_, fp) in zip(evaluate(rows, cells), evaluate_physics(rows, cells)):
+        out.append(f"| {c.says} | {c.where} | {f.verdict} | {fp.verdict} |")
+    return "\n".join(out)
+
+
+def _label(r: Mapping[str, Any]) -> str:
+    return r["solver"] if r["profile"] == "default" else f"{r['solver']}@{r['profile']}"
+
+
+def law_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> list[str]:
+    """The "Beyond the chapter: adaptation laws" table (module docstring), from the rows with
+    the default profile and a backend of :data:`LAW_SECTION_SOLVERS`, ordered scenario, law,
+    backend; the cell's record gives the contact time (``force_within_1N_after_contact_s``) and
+    the true stiffness. Lists the (scenario, law, backend) combinations the folder lacks."""
+    by_cell = {}
+    for (s, lab), m in cells.items():
+        by_cell[(s, m.get("solver", lab), str(m.get("profile", "default")),
+                 str(m.get("scenario_info", {}).get("adaptation", "chapter")))] = m
+    scen = list(dict.fromkeys(str(r["scenario"]) for r in rows))
+    have = {}
+    for r in rows:
+        if r["profile"] != "default" or r["solver"] not in LAW_SECTION_SOLVERS:
+            continue
+        have[(str(r["scenario"]), str(r.get("adaptation", "chapter")), str(r["solver"]))] = r
+    lines = ["| scenario | law | backend | force RMSE after settle (N) | \\|F − F_d\\| < 1 N from (s after first contact) "
+             "| final K̂p error (N/m) | final K̂p error (rel.) |", "|---|---|---|---|---|---|---|"]
+    missing = []
+    for s in scen:
+        for law in LAW_SECTION_LAWS:
+            for solver in LAW_SECTION_SOLVERS:
+                r = have.get((s, law, solver))
+                if r is None:
+                    missing.append(f"{s}/{law}/{solver}")
+                    continue
+                m = by_cell.get((s, solver, "default", law), {})
+                k = m.get("scenario_info", {}).get("stiffness", math.nan)
+                t1 = m.get("stats", {}).get("force_within_1N_after_contact_s", math.nan)
+                try:
+                    err = float(r["kp_hat_final"]) - float(k)
+                except (TypeError, ValueError):
+                    err = math.nan
+                rel = abs(err) / float(k) if isinstance(k, (int, float)) and k else math.nan
+                lines.append(f"| {s} | {law} | {solver} | {_g(r['force_rmse_n'])} | {_g(t1)} | {_g(err)} | {_g(rel)} |")
+    if len(lines) == 2:
+        lines = ["(no run of reference or rnn with the default profile in this folder)"]
+    out = ["Every scenario of this folder × law × backend, from `summary.csv` and the cells' `cell.json` "
+           "(force RMSE after the settle time; time from the first step with a true contact force until "
+           "|F − F_d| stays below 1 N to the end of the run, nan if it never does; K̂p at the end minus the "
+           "true stiffness).", "", *lines]
+    if missing:
+        out += ["", f"Not run in this folder ({len(missing)}): " + ", ".join(f"`{x}`" for x in missing)
+                + f". `{LAW_SECTION_COMMAND}` runs every shipped scenario with each law."]
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -102,9 +179,13 @@ def write_readme(folder: str | Path, wall_s: float | None = None, ran: int | Non
         for f in figs:
             lines += [f"### {f.stem}", "", f"![{f.stem}](figures/{f.name})", ""]
     lines += ["## The chapter's claims", "",
-              "Verdicts are computed from the numbers above (`forceqp.claims`); each item says how.", ""]
+              "Verdicts are computed from the numbers above (`forceqp.claims`) on the chapter's arm and law "
+              "(`robot` iiwa-dh, `adaptation` chapter): on the kinematic plant, and under physics on the MuJoCo "
+              "runs (`plant` mujoco; `circle-mujoco` is judged as `circle`; \"not run\" without such runs). "
+              "Each item below says how.", "", claim_table(rows, cells), ""]
     for c in claim_lines(rows, cells):
         lines += [f"- {c}", ""]
+    lines += ["## Beyond the chapter: adaptation laws", "", *law_lines(rows, cells), ""]
     sec = sorted((d / "sections").glob("*.md")) if (d / "sections").is_dir() else []
     for s in sec:
         lines += [s.read_text(encoding="utf-8").rstrip(), ""]

@@ -37,6 +37,14 @@ def _bin_label(lo: float, hi: float) -> str:
     return f"{lo:g}–{hi:g}"
 
 
+def backend_key(df: Any) -> Any:
+    """The backend of each row of a sweep or robustness table: ``solver``, or
+    ``solver+adaptation`` when the table holds more than one adaptation law (``--laws``)."""
+    if "adaptation" not in df.columns or df["adaptation"].astype(str).nunique() <= 1:
+        return df["solver"].astype(str)
+    return df["solver"].astype(str) + "+" + df["adaptation"].astype(str)
+
+
 def failing(sweep: Any, criteria: Criteria = CRITERIA) -> Any:
     """Per row of the sweep DataFrame: which success criterion it fails (booleans, one column
     per name of :data:`forceqp.criteria.CRITERIA_NAMES`), by :meth:`Criteria.failed`."""
@@ -56,7 +64,8 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
     kp_lo, kp_hi = plan.STIFFNESS_RANGE
     kd_lo, kd_hi = plan.DAMPING_RANGE
     nz_lo, nz_hi = plan.NOISE_RANGE
-    solvers = list(robustness["solver"])
+    skey, rkey = backend_key(sweep), backend_key(robustness)
+    solvers = list(rkey)
     n_samples = int(sweep["sample"].nunique())
     lines = [
         "# Robustness sweep: reading of `sweep.csv` and `robustness.csv`",
@@ -69,7 +78,8 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
         "",
         f"{n_samples} samples of the true unknowns on `{scenario}` ({duration:g} s each): stiffness k_p",
         f"log-uniform in [{kp_lo:g}, {kp_hi:g}] N/m, damping k_d uniform in [{kd_lo:g}, {kd_hi:g}] N·s/m,",
-        f"each link length ± {plan.LENGTH_DELTA * 100:g} cm, θ0 ± {plan.THETA0_DELTA:g} rad per joint,",
+        f"each link length ± {plan.LENGTH_DELTA * 100:g} cm (a URDF arm's parameters ± "
+        f"{plan.PARAM_REL_DELTA * 100:g} %), θ0 ± {plan.THETA0_DELTA:g} rad per joint,",
         f"force-sensor noise σ uniform in [{nz_lo:g}, {nz_hi:g}] N. The controller starts from the",
         "scenario's estimates every time. Success: finished without diverging,",
         f"force RMSE < {force_max:g} N and tangential RMSE < {pos_max * 1e3:g} mm over the steady state,",
@@ -80,9 +90,9 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
         "| solver | successes | rate (95 % Wilson) | fails force | fails tangential | fails bounds | diverged | errors | mean fallback steps |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for _, r in robustness.iterrows():
-        s = r["solver"]
-        m = sweep["solver"] == s
+    for i, (_, r) in enumerate(robustness.iterrows()):
+        s = rkey.iloc[i]
+        m = skey == s
         f = fails[m]
         lines.append(
             f"| {s} | {int(r['successes'])}/{int(r['n'])} | {r['success_rate']:.3f} "
@@ -99,7 +109,7 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
         cells = []
         nbin = 0
         for s in solvers:
-            m = (sweep["solver"] == s) & (kp >= lo) & (kp < hi)
+            m = (skey == s) & (kp >= lo) & (kp < hi)
             nbin = max(nbin, int(m.sum()))
             if m.sum() == 0:
                 cells += ["—", "—"]
@@ -109,8 +119,8 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
         lines.append(f"| {_bin_label(lo, hi)} | {nbin} | " + " | ".join(cells) + " |")
     lines += ["", "## Where each backend fails", ""]
     for s in solvers:
-        g = sweep[sweep["solver"] == s]
-        f = fails[sweep["solver"] == s]
+        g = sweep[skey == s]
+        f = fails[skey == s]
         ok = g[g["success"].astype(bool)]
         parts = [f"- **{s}**:"]
         if len(ok):
@@ -143,7 +153,7 @@ def reading(sweep: Any, robustness: Any, *, command: str, scenario: str, duratio
     lines += ["", "## Which criterion fails most", ""]
     top = {}
     for s in solvers:
-        f = fails[sweep["solver"] == s]
+        f = fails[skey == s]
         counts = {c: int(f[c].sum()) for c in CRITERIA_NAMES}
         worst = max(CRITERIA_NAMES, key=lambda c: counts[c])
         top[s] = worst if counts[worst] else None

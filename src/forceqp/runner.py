@@ -101,8 +101,8 @@ def fingerprint(*parts: Any) -> str:
 
 
 def safe_name(name: str) -> str:
-    """``name`` usable as one path component (anything but ``[A-Za-z0-9-_.@]`` becomes ``_``)."""
-    return "".join(c if (c.isalnum() or c in "-_.@") else "_" for c in name)
+    """``name`` usable as one path component (anything but ``[A-Za-z0-9-_.@+]`` becomes ``_``)."""
+    return "".join(c if (c.isalnum() or c in "-_.@+") else "_" for c in name)
 
 
 # --------------------------------------------------------------------------------------

@@ -171,15 +171,22 @@ class SweepTask:
     solver: str
     profile: str
     accuracy: bool = False      # run the per-step accuracy check against ``reference``
+    law: str | None = None      # adaptation law replacing the scenario's own (None: its own)
 
     @property
     def key(self) -> str:
-        return f"{self.sample.index}/{self.solver}"
+        return f"{self.sample.index}/{self.solver}" + (f"/{self.law}" if self.law else "")
 
     @property
     def record(self) -> str:
         """The task's record under the sweep folder."""
-        return f"tasks/{self.sample.index:06d}-{runner.safe_name(self.solver)}.json"
+        law = f"+{runner.safe_name(self.law)}" if self.law else ""
+        return f"tasks/{self.sample.index:06d}-{runner.safe_name(self.solver)}{law}.json"
+
+    @property
+    def adaptation(self) -> str:
+        """The law this task runs."""
+        return self.law or str(self.scenario.controller.adaptation)
 
 
 def is_success(row: dict[str, Any]) -> bool:
@@ -199,7 +206,7 @@ def error_row(task: SweepTask, message: str) -> dict[str, Any]:
     sc = task.scenario
     row = _base_row(task)
     row.update({"scenario": sc.name, "solver": task.solver, "profile": task.profile,
-                "task": sc.task, "dt": sc.dt, "duration": sc.duration, "diverged": 0,
+                "adaptation": task.adaptation, "task": sc.task, "dt": sc.dt, "duration": sc.duration, "diverged": 0,
                 "success": 0, "error": message or "error"})
     return row
 
@@ -207,11 +214,12 @@ def error_row(task: SweepTask, message: str) -> dict[str, Any]:
 def run_task(task: SweepTask) -> dict[str, Any]:
     """Run one (sample, solver) and return its sweep.csv row. Never raises on a failed run:
     any exception becomes the row's ``error``."""
+    from .adaptation import with_law
     from .loop import Simulation
 
     t0 = time.perf_counter()
     try:
-        sc = task.sample.apply(task.scenario)
+        sc = with_law(task.sample.apply(task.scenario), task.law)
         acc = None
         if task.accuracy:
             from .accuracy import AccuracyObserver
@@ -258,7 +266,7 @@ def sweep_columns(n: int = 7, n_params: int = 4) -> list[str]:
 
 def sweep_table(rows: Iterable[dict[str, Any]], n: int = 7, n_params: int = 4):
     """The sweep.csv DataFrame: fixed columns (:func:`sweep_columns` (n, n_params)), sorted by
-    (sample, solver)."""
+    (sample, solver, adaptation)."""
     import pandas as pd
 
     cols = sweep_columns(n, n_params)
@@ -270,7 +278,7 @@ def sweep_table(rows: Iterable[dict[str, Any]], n: int = 7, n_params: int = 4):
     df["error"] = df["error"].fillna("").astype(str)
     for c in ("sample", "seed", "diverged", "success"):
         df[c] = df[c].astype("int64")
-    return df.sort_values(["sample", "solver"], kind="stable").reset_index(drop=True)
+    return df.sort_values(["sample", "solver", "adaptation"], kind="stable").reset_index(drop=True)
 
 
 #: Metrics summarised in robustness.csv (median and worst); "worst" is the maximum.
@@ -297,15 +305,16 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
 
 
 def robustness_table(sweep):
-    """robustness.csv from a sweep DataFrame: one row per solver (module docstring)."""
+    """robustness.csv from a sweep DataFrame: one row per (solver, adaptation law) (module
+    docstring)."""
     import pandas as pd
 
     out = []
-    for solver, g in sweep.groupby("solver", sort=True):
+    for (solver, law), g in sweep.groupby(["solver", "adaptation"], sort=True):
         n, k = len(g), int(g["success"].sum())
         lo, hi = wilson_interval(k, n)
         rec: dict[str, Any] = {
-            "solver": solver, "n": n, "successes": k, "success_rate": k / n if n else math.nan,
+            "solver": solver, "adaptation": law, "n": n, "successes": k, "success_rate": k / n if n else math.nan,
             "success_ci_low": lo, "success_ci_high": hi,
             "errors": int((g["error"] != "").sum()), "diverged": int(g["diverged"].sum()),
             "mean_fallback_steps": float(pd.to_numeric(g["fallback_steps"], errors="coerce").mean()),
@@ -336,7 +345,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
               duration: float | None = None, seed: int = 0, jobs: int | None = None,
               scheduler: str | None = None, profile: str = "default", quiet: bool = True,
               accuracy: bool = False, task_fn: Callable[[SweepTask], dict[str, Any]] = run_task,
-              command: str | None = None) -> SweepResult:
+              command: str | None = None, laws: Sequence[str] | None = None) -> SweepResult:
     """Run a Monte Carlo sweep; write ``out/sweep.csv``, ``out/robustness.csv`` and
     ``out/READING.md`` (the generated reading, :mod:`forceqp.robustness_report`).
 
@@ -352,6 +361,8 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
             it the columns sol_err_median, sol_err_max and obj_gap_median are NaN.
         task_fn: the per-task function (a picklable top-level function; tests inject faults).
         command: the command line to quote in READING.md (default: rebuilt from the arguments).
+        laws: adaptation laws to run every (sample, solver) with (None: the scenario's own;
+            :mod:`forceqp.adaptation`); the law a row ran is its ``adaptation`` column.
 
     Raises:
         ScenarioError, UnknownSolverError, SettingError, OutputError (nothing written then).
@@ -367,6 +378,18 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
         raise SettingError(f"a solver is listed twice: {' '.join(solvers)}")
     for name in solvers:
         registry.make(name, profile=profile)  # unknown solver/profile → typed error
+    from . import adaptation
+
+    law_list: list[str | None] = [None]
+    if laws:
+        if len(set(laws)) != len(laws):
+            raise SettingError(f"a law is listed twice: {' '.join(laws)}")
+        for law in laws:
+            try:
+                adaptation.get(law)
+            except ValueError as exc:
+                raise SettingError(f"--laws: {exc}") from None
+        law_list = [None if law == sc.controller.adaptation else law for law in laws]
     jobs = None if jobs is None else _int_arg(jobs, "jobs", 1)
     seed = _int_arg(seed, "seed", 0)
     out = Path(out)
@@ -379,8 +402,8 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     store = runner.Store(out)
     tasks = [runner.Task(key=st.key, record=st.record, fingerprint=fp, spec=st, weight=sc.steps,
                          label=f"sample {st.sample.index} {st.solver}")
-             for st in (SweepTask(sc, smp, name, profile, bool(accuracy))
-                        for smp in draw_samples(sc, samples, seed) for name in solvers)]
+             for st in (SweepTask(sc, smp, name, profile, bool(accuracy), law)
+                        for smp in draw_samples(sc, samples, seed) for name in solvers for law in law_list)]
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     for t in tasks:
@@ -406,6 +429,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     if command is None:
         command = (f"forceqp sweep {scenario if isinstance(scenario, str) else sc.name} "
                    f"--samples {samples} --solvers {' '.join(solvers)}"
+                   + (f" --laws {' '.join(laws)}" if laws else "")
                    + (f" --duration {duration:g}" if duration is not None else "")
                    + f" --seed {seed} --profile {profile} --out {out}")
     wall = time.monotonic() - t_start if todo else None

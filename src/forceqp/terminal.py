@@ -2,7 +2,8 @@
 
 Columns: tangential position RMSE after the settle time (mm), force RMSE after the settle time
 (N), steps with a bound broken beyond the criteria's tolerance, solve time median and p99 (µs),
-steps where the fallback was applied. Values come from the summary rows as written.
+steps where the fallback was applied. Values come from the summary rows as written. When the
+rows ran more than one adaptation law (``--laws``), the backend shows its law in brackets.
 """
 
 from __future__ import annotations
@@ -37,12 +38,16 @@ def _cell(value: Any, fmt: str) -> str:
 
 def result_table(rows: Iterable[Mapping[str, Any]]) -> str:
     """A fixed-width text table of the summary rows, one line per (scenario, solver, profile)."""
+    rows = list(rows)
     head = ["scenario", "backend"] + [h for h, _, _ in COLUMNS]
     body = []
+    several_laws = len({str(r.get("adaptation", "")) for r in rows}) > 1
     for r in rows:
         backend = str(r.get("solver", ""))
         if str(r.get("profile", "default")) != "default":
             backend += f" ({r['profile']})"
+        if several_laws:
+            backend += f" [{r.get('adaptation', '')}]"
         body.append([str(r.get("scenario", "")), backend] + [_cell(r.get(c), f) for _, c, f in COLUMNS])
     widths = [max(len(x) for x in col) for col in zip(head, *body)]
     def line(cells: list[str]) -> str:
