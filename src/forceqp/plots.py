@@ -22,7 +22,7 @@ time of each backend over all its cells (log scale), (b) accuracy against time: 
 sol_err = ‖ω − ω*‖∞ against median solve time per cell, and (c) sol_err over the simulated
 time on the longest scenario.
 
-Long series are drawn min/max-decimated to ≤ 4000 points per line (each bin keeps its smallest
+Long series are drawn min/max-decimated to ≤ 2000 points per line (each bin keeps its smallest
 and largest sample, so peaks and limit crossings stay visible); the data files keep every step.
 """
 
@@ -60,12 +60,12 @@ def find_cells(folder: str | Path) -> list[Path]:
     return sorted(p.parent for p in d.glob("*/*/cell.json") if (p.parent / "trace.csv").is_file())
 
 
-def load_cell(cdir: Path) -> dict[str, Any]:
-    """A cell's trace, derived series and cell.json."""
+def load_cell(cdir: Path, columns: Sequence[str] | None = None) -> dict[str, Any]:
+    """A cell's trace (only ``columns`` of it if given), derived series and cell.json."""
     import pandas as pd
 
     meta = fio.read_json(cdir / "cell.json")
-    trace = pd.read_csv(cdir / "trace.csv")
+    trace = pd.read_csv(cdir / "trace.csv", usecols=list(columns) if columns is not None else None)
     derived = pd.read_csv(cdir / "derived.csv") if (cdir / "derived.csv").is_file() else None
     return {"dir": cdir, "label": meta.get("label", cdir.name), "info": meta["scenario_info"],
             "meta": meta, "trace": trace, "derived": derived}
@@ -83,7 +83,7 @@ def _save(fig: Any, path: Path) -> None:
     fio.atomic_write_bytes(path, buf.getvalue())
 
 
-def _decimate(t: np.ndarray, y: np.ndarray, max_points: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+def _decimate(t: np.ndarray, y: np.ndarray, max_points: int = 2000) -> tuple[np.ndarray, np.ndarray]:
     """Min/max decimation for drawing: per bin keep the samples with the smallest and the
     largest value (so peaks survive); the identity for short series."""
     t = np.asarray(t, float)
@@ -247,9 +247,18 @@ def plot_comparison(cells: Sequence[dict[str, Any]], path: Path) -> Path:
     return path
 
 
+#: The trace columns the comparison figure reads (the rest is not loaded for it).
+COMPARISON_COLUMNS = ("t", "solve_us")
+
+
 def _plot_one_scenario(dirs: Sequence[str], path: str) -> str:
     cells = [load_cell(Path(d)) for d in dirs]
     return str(plot_scenario(cells, Path(path)))
+
+
+def _plot_comparison(dirs: Sequence[str], path: str) -> str:
+    cells = [load_cell(Path(d), COMPARISON_COLUMNS) for d in dirs]
+    return str(plot_comparison(cells, Path(path)))
 
 
 def plot_dir(folder: str | Path, jobs: int = 1) -> list[Path]:
@@ -269,16 +278,17 @@ def plot_dir(folder: str | Path, jobs: int = 1) -> list[Path]:
     for c in cdirs:
         name = fio.read_json(c / "cell.json")["scenario_info"]["name"]
         groups.setdefault(name, []).append(c)
-    out: list[Path] = []
-    tasks = [([str(p) for p in dirs], str(fig_dir / f"{name}.png")) for name, dirs in groups.items()]
-    if jobs > 1 and len(tasks) > 1:
+    tasks = [(_plot_one_scenario, [str(p) for p in dirs], str(fig_dir / f"{name}.png"))
+             for name, dirs in groups.items()]
+    # the comparison first: it reads every cell, so it is the longest task
+    tasks.insert(0, (_plot_comparison, [str(c) for c in cdirs], str(fig_dir / "comparison.png")))
+    if jobs > 1:
         import concurrent.futures as cf
         import multiprocessing as mp
 
         with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as pool:
-            out.extend(Path(p) for p in pool.map(_plot_one_scenario, *zip(*tasks)))
+            futs = [pool.submit(fn, dirs, path) for fn, dirs, path in tasks]
+            done = [Path(f.result()) for f in futs]
     else:
-        out.extend(Path(_plot_one_scenario(*task)) for task in tasks)
-    cells = [load_cell(c) for c in cdirs]
-    out.append(plot_comparison(cells, fig_dir / "comparison.png"))
-    return out
+        done = [Path(fn(dirs, path)) for fn, dirs, path in tasks]
+    return done[1:] + done[:1]  # per-scenario figures, then the comparison
