@@ -20,7 +20,8 @@ import qpsolvers
 from ..base import Backend, StepSolution, Status
 from ..check import VALUE_MESSAGES, invalid_problem, structure_defect
 from .step import solve_step
-from .workspace import (INFEASIBLE, INVALID, NOT_CONVERGED, SOLVED, Workspace, X, Y, Z, forget,
+from .workspace import (DEFECT, FALLBACK, INFEASIBLE, INVALID, ITERATIONS, KKT, NOT_CONVERGED,
+                        RECORD, SOLVED, STAGE1_RESIDUAL, Workspace, X, Y, Z, forget,
                         make_workspace)
 
 assert (X + 1, Y + 1) == (Y, Z), "the answer rows X, Y, Z are copied out as one block"
@@ -85,18 +86,18 @@ class ReferenceBackend(Backend):
             ws = self._workspace(m, n)
             setup = time.perf_counter_ns() - t0
         t1 = time.perf_counter_ns()
-        code = solve_step(problem.P, problem.q, A, problem.b, problem.lb, problem.ub,
-                          ws.vec, ws.mat, ws.rec)
+        code = solve_step(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, ws.work)
         ns = time.perf_counter_ns() - t1
-        rec = ws.rec[0]
+        vec = ws.vec
+        rec = vec[RECORD]
         if code == INVALID:
-            return invalid_problem(problem, VALUE_MESSAGES[int(rec["defect"])])
-        out = ws.vec[X:Z + 1].copy()  # rows X, Y, Z: the answer, owned by the caller
-        if rec["fallback"]:
-            info = {"fallback": True, "kkt": float(rec["kkt"]),
-                    "stage1_residual": float(rec["stage1_residual"])}
+            return invalid_problem(problem, VALUE_MESSAGES[int(rec[DEFECT])])
+        out = vec[X:Z + 1].copy()  # rows X, Y, Z: the answer, owned by the caller
+        if rec[FALLBACK]:
+            info = {"fallback": True, "kkt": float(rec[KKT]),
+                    "stage1_residual": float(rec[STAGE1_RESIDUAL])}
         else:
-            info = {"fallback": False, "kkt": float(rec["kkt"])}
-        return StepSolution(out[0, :n], STATUS[code], int(rec["iterations"]), out[1, :m],
+            info = {"fallback": False, "kkt": float(rec[KKT])}
+        return StepSolution(out[0, :n], STATUS[code], int(rec[ITERATIONS]), out[1, :m],
                             out[2, :n], ns, setup, info)
 

@@ -1,15 +1,18 @@
 """The reference backend's workspace: named preallocated arrays, and the kernels' one code set.
 
 A :class:`Workspace` is made once per problem shape (m equality rows, n variables) and kept
-by the backend between control steps, so that a step allocates nothing. It holds
+by the backend between control steps, so that a step allocates nothing. It is ONE float
+array ``work`` of slabs (one array: the compiled step is called with one workspace argument,
+and every argument costs numba's dispatcher a typing and an unboxing per call):
 
-- ``vec``: float rows of length max(m, 2n, 5), one per named quantity (the constants below;
+- ``vec = work[VECTORS]``: float rows, one per named quantity (the row constants below;
   ``vec[LAM, :m]`` is the warm-start multiplier λ, ``vec[PATTERN, :n]`` the stage-1 working
-  set, the others are scratch of one kernel each);
-- ``mat``: float square slabs of size max(m, n), one per named matrix (``mat[NEWTON_M]`` is
-  the Newton matrix (D2), ...);
-- ``rec``: one record of named scalars: the settings in, the report of the last step out,
-  and the flag that the previous step was infeasible.
+  set, the others are scratch of one kernel each), at least max(m, 2n, 5) long;
+- ``vec[RECORD]``: the row of named scalars (the column constants below): the settings in,
+  the report of the last step out, and the flag that the previous step was infeasible
+  (integers and flags stored exactly as floats: 0.0 false, 1.0 true);
+- ``mat = work[MATRICES:]``: float square slabs of at least max(m, n), one per named matrix
+  (``mat[NEWTON_M]`` is the Newton matrix (D2), ...).
 
 Kernels index these by the names below, never by computed offsets.
 """
@@ -69,7 +72,23 @@ PIN_LB = 34        # stage 2 reduced: pinned lower bounds
 PIN_UB = 35        # stage 2 reduced: pinned upper bounds
 PIN_G = 36         # stage 2 reduced: A_iᵀ r of the pinned coordinates (0: not pinned)
 KKT_PARTS = 37     # the certificate's residuals (certificate.PARTS)
-N_VEC = 38
+RECORD = 38        # the named scalars (columns below)
+N_VEC = 39
+
+# --- columns of the record row vec[RECORD] --------------------------------------------------
+MAX_ITER = 0          # setting: Newton iteration limit (per stage)
+TOL = 1               # setting: relative Newton stop on ‖A x − b‖∞
+CERT_TOL = 2          # setting: absolute KKT tolerance of `optimal`
+FEAS_TOL = 3          # setting: stage-1 residual above which the step is infeasible
+CHECK_TOL = 4         # setting: the profile's CHECK_TOL, cap on ‖A x − b‖∞ of `optimal`
+WARM_START = 5        # setting: 1.0 to start from the previous step's λ
+AFTER_INFEASIBLE = 6  # state: 1.0 when the previous step was infeasible
+ITERATIONS = 7        # report: iterations of all stages
+STAGE1_RESIDUAL = 8   # report: ‖A x₁ − b‖∞ (0 when stage 1 did not run)
+KKT = 9               # report: the KKT certificate's max at the answer
+FALLBACK = 10         # report: 1.0 when the least-squares stage ran
+DEFECT = 11           # report: value_defect code when INVALID
+N_FIELDS = 12
 
 # --- slabs of Workspace.mat ---------------------------------------------------------------
 NEWTON_M = 0       # M = A_F P_F⁻¹ A_Fᵀ (+ I/σ), lower triangle
@@ -79,6 +98,10 @@ QR_B2 = 3          # second QR ([R₁₁ R₁₂]ᵀ, nf × rank)
 S2_B = 4           # stage 2: Ãᵀ = (A_F P_F^{-1/2})ᵀ (nf × m)
 N_MAT = 5
 
+# --- slabs of Workspace.work ----------------------------------------------------------------
+VECTORS = 0        # vec: the rows above
+MATRICES = 1       # mat = work[MATRICES:]: the slabs above
+
 # --- integer scratch rows (allocated on the least-squares path only) ----------------------
 I_IDX = 0          # free-set column indices
 I_FREE = 1         # free flags of stage 1
@@ -86,49 +109,35 @@ I_PERM = 2         # column permutation of the first QR
 I_PERM2 = 3        # permutation of the second QR
 N_INT = 4
 
-#: settings in, report out, state between steps
-RECORD = np.dtype([
-    ("max_iter", np.int64),          # Newton iteration limit (per stage)
-    ("tol", np.float64),             # relative Newton stop on ‖A x − b‖∞
-    ("cert_tol", np.float64),        # absolute KKT tolerance of `optimal`
-    ("feas_tol", np.float64),        # stage-1 residual above which the step is infeasible
-    ("check_tol", np.float64),       # the profile's CHECK_TOL: cap on ‖A x − b‖∞ of `optimal`
-    ("warm_start", np.bool_),
-    ("after_infeasible", np.bool_),  # the previous step was infeasible (state)
-    ("iterations", np.int64),        # report: iterations of all stages
-    ("stage1_residual", np.float64),  # report: ‖A x₁ − b‖∞ (0 when stage 1 did not run)
-    ("kkt", np.float64),             # report: the KKT certificate's max at the answer
-    ("fallback", np.bool_),          # report: the least-squares stage ran
-    ("defect", np.int64),            # report: value_defect code when INVALID
-])
-
 
 class Workspace(NamedTuple):
-    """The arrays one backend keeps for problems of one shape (see the module docstring)."""
+    """The array one backend keeps for problems of one shape, and its two views (see the
+    module docstring)."""
 
+    work: np.ndarray
     vec: np.ndarray
     mat: np.ndarray
-    rec: np.ndarray
 
 
 def make_workspace(m: int, n: int, *, max_iter: int, tol: float, cert_tol: float,
                    feas_tol: float, check_tol: float, warm_start: bool) -> "Workspace":
     """A zeroed workspace for A of shape (m, n) with the given settings in its record."""
-    width = max(m, 2 * n, 5)
     side = max(m, n, 1)
-    rec = np.zeros(1, dtype=RECORD)
-    r = rec[0]
-    r["max_iter"] = max_iter
-    r["tol"] = tol
-    r["cert_tol"] = cert_tol
-    r["feas_tol"] = feas_tol
-    r["check_tol"] = check_tol
-    r["warm_start"] = warm_start
-    return Workspace(np.zeros((N_VEC, width)), np.zeros((N_MAT, side, side)), rec)
+    width = max(m, 2 * n, 5, N_FIELDS, side)
+    work = np.zeros((MATRICES + N_MAT, max(N_VEC, side), width))
+    vec = work[VECTORS]
+    r = vec[RECORD]
+    r[MAX_ITER] = max_iter
+    r[TOL] = tol
+    r[CERT_TOL] = cert_tol
+    r[FEAS_TOL] = feas_tol
+    r[CHECK_TOL] = check_tol
+    r[WARM_START] = float(bool(warm_start))
+    return Workspace(work, vec, work[MATRICES:])
 
 
 def forget(ws: "Workspace") -> None:
     """Reset the state kept between steps (λ, the stage-1 working set, the infeasible flag)."""
     ws.vec[LAM] = 0.0
     ws.vec[PATTERN] = 0.0
-    ws.rec[0]["after_infeasible"] = False
+    ws.vec[RECORD, AFTER_INFEASIBLE] = 0.0
