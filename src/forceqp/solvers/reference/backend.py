@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
 import qpsolvers
 
 from ..base import Backend, StepSolution, Status
@@ -24,7 +25,7 @@ from .workspace import (DEFECT, FALLBACK, INFEASIBLE, INVALID, ITERATIONS, KKT, 
                         RECORD, SOLVED, STAGE1_RESIDUAL, Workspace, X, Y, Z, forget,
                         make_workspace)
 
-assert (X + 1, Y + 1) == (Y, Z), "the answer rows X, Y, Z are copied out as one block"
+_clock = time.perf_counter_ns
 
 #: kernel code → Status (the one status vocabulary at the Python boundary)
 STATUS = {SOLVED: Status.OPTIMAL, INFEASIBLE: Status.INFEASIBLE, NOT_CONVERGED: Status.INACCURATE}
@@ -58,46 +59,46 @@ class ReferenceBackend(Backend):
         super().__init__(profile, **settings)
         self._ws: Workspace | None = None
         self._shape: tuple[int, int] | None = None
+        #: per workspace: (work, its record row, the answer rows x, y, z cut to n, m, n)
+        self._views: tuple[np.ndarray, ...] = ()
 
     def reset(self) -> None:
         """Forget the warm start (λ, the stage-1 working set, the infeasible flag)."""
         if self._ws is not None:
             forget(self._ws)
 
-    def _workspace(self, m: int, n: int) -> Workspace:
+    def _workspace(self, m: int, n: int) -> None:
         s = self.settings
-        self._ws = make_workspace(m, n, max_iter=int(s["max_iter"]), tol=float(s["tol"]),
-                                  cert_tol=float(s["cert_tol"]), feas_tol=float(s["feas_tol"]),
-                                  check_tol=float(self.check_tol), warm_start=bool(s["warm_start"]))
+        ws = make_workspace(m, n, max_iter=int(s["max_iter"]), tol=float(s["tol"]),
+                            cert_tol=float(s["cert_tol"]), feas_tol=float(s["feas_tol"]),
+                            check_tol=float(self.check_tol), warm_start=bool(s["warm_start"]))
+        vec = ws.vec
+        self._ws = ws
+        self._views = (ws.work, vec[RECORD], vec[X, :n], vec[Y, :m], vec[Z, :n])
         self._shape = (m, n)
-        return self._ws
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
         """Solve (3.10) exactly, or return the least-squares compromise (class docstring)."""
-        t0 = time.perf_counter_ns()
         msg = structure_defect(problem)
         if msg is not None:
             return invalid_problem(problem, msg)
         A = problem.A
-        m, n = A.shape
         setup = 0
-        ws = self._ws
-        if self._shape != (m, n):
-            ws = self._workspace(m, n)
-            setup = time.perf_counter_ns() - t0
-        t1 = time.perf_counter_ns()
-        code = solve_step(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, ws.work)
-        ns = time.perf_counter_ns() - t1
-        vec = ws.vec
-        rec = vec[RECORD]
+        if A.shape != self._shape:
+            t0 = _clock()
+            self._workspace(*A.shape)
+            setup = _clock() - t0
+        work, record, x, y, z = self._views
+        t1 = _clock()
+        code = solve_step(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, work)
+        ns = _clock() - t1
+        rec = record.tolist()
         if code == INVALID:
             return invalid_problem(problem, VALUE_MESSAGES[int(rec[DEFECT])])
-        out = vec[X:Z + 1].copy()  # rows X, Y, Z: the answer, owned by the caller
         if rec[FALLBACK]:
-            info = {"fallback": True, "kkt": float(rec[KKT]),
-                    "stage1_residual": float(rec[STAGE1_RESIDUAL])}
+            info = {"fallback": True, "kkt": rec[KKT], "stage1_residual": rec[STAGE1_RESIDUAL]}
         else:
-            info = {"fallback": False, "kkt": float(rec[KKT])}
-        return StepSolution(out[0, :n], STATUS[code], int(rec[ITERATIONS]), out[1, :m],
-                            out[2, :n], ns, setup, info)
-
+            info = {"fallback": False, "kkt": rec[KKT]}
+        # copies: the answer is the caller's, the next step overwrites the workspace
+        return StepSolution(x.copy(), STATUS[code], int(rec[ITERATIONS]), y.copy(), z.copy(), ns,
+                            setup, info)
