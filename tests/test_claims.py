@@ -192,4 +192,4 @@ def test_the_laws_section_is_computed_from_rows_and_records():
     assert "| circle | chapter | reference | 0.9 | nan | -400 | 0.08 |" in text
     assert "| circle | rls | rnn | 0.01 | 0.04 | 1 | 0.0002 |" in text
     assert "osqp" not in text.split("Not run")[0]                    # reference and rnn only
-    assert "`circle/normalized/reference`, `circle/normalized/rnn`" in text
+    assert "(2 of 6 combinations): `normalized` × `reference` on every scenario; `normalized` × `rnn` on every scenario" in text

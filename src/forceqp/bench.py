@@ -46,7 +46,8 @@ from .provenance import META_KEYS, build_meta, now_iso
 __all__ = ["Cell", "BenchResult", "DEFAULT_SOLVERS", "META_KEYS", "plan", "run_bench", "run_cell",
            "simulate_cell", "write_cell", "load_cells"]
 
-#: The default matrix (the five shipped scenarios are listed at run time).
+#: The default backends (the default scenarios are every shipped one: the chapter's five, the robot
+#: scenarios and the physics-plant scenarios, listed at run time).
 DEFAULT_SOLVERS: tuple[str, ...] = ("rnn", "osqp", "proxqp", "clarabel", "pjmi", "reference")
 #: Regenerating results/ (written into results/README.md).
 REGENERATE_COMMAND = "forceqp bench --jobs 2 --rerun"

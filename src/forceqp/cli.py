@@ -307,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="the matrix scenarios x backends -> summary.csv, traces, figures")
     p.add_argument("--scenarios", nargs="+", default=None, metavar="SCENARIO",
-                   help="scenarios (default: every shipped one: the chapter's five and the robot scenarios)")
+                   help="scenarios (default: every shipped one: the chapter's five, the robot and the physics scenarios)")
     p.add_argument("--solvers", nargs="+", default=None, metavar="NAME",
                    help="backends (default: rnn osqp proxqp clarabel pjmi reference)")
     p.add_argument("--profile", nargs="+", default=["default"], choices=PROFILES,

@@ -123,7 +123,13 @@ def law_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mappin
            "|F − F_d| stays below 1 N to the end of the run, nan if it never does; K̂p at the end minus the "
            "true stiffness).", "", *lines]
     if missing:
-        out += ["", f"Not run in this folder ({len(missing)}): " + ", ".join(f"`{x}`" for x in missing)
+        groups: dict[tuple[str, str], list[str]] = {}
+        for x in missing:
+            sc, law, solver = x.rsplit("/", 2)
+            groups.setdefault((law, solver), []).append(sc)
+        parts = [f"`{law}` × `{solver}` on " + ("every scenario" if len(v) == len(scen) else ", ".join(f"`{x}`" for x in v))
+                 for (law, solver), v in groups.items()]
+        out += ["", f"Not run in this folder ({len(missing)} of {len(scen) * len(LAW_SECTION_LAWS) * len(LAW_SECTION_SOLVERS)} combinations): " + "; ".join(parts)
                 + f". `{LAW_SECTION_COMMAND}` runs every shipped scenario with each law."]
     return out
 

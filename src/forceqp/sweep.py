@@ -309,6 +309,8 @@ def robustness_table(sweep):
     docstring)."""
     import pandas as pd
 
+    if "adaptation" not in sweep.columns:  # a sweep table from before the laws: the chapter's law
+        sweep = sweep.assign(adaptation="chapter")
     out = []
     for (solver, law), g in sweep.groupby(["solver", "adaptation"], sort=True):
         n, k = len(g), int(g["success"].sum())
