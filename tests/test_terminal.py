@@ -31,3 +31,17 @@ def test_bench_prints_the_table_and_the_report_path(tmp_path, capsys):
     # --quiet prints the path alone (the cells are reused)
     assert cli.main(argv + ["--quiet"]) == 0
     assert capsys.readouterr().out.strip().splitlines() == [str(out / "README.md")]
+
+
+def test_the_law_shows_only_when_the_rows_ran_several():
+    from forceqp.terminal import result_table
+
+    row = {"scenario": "circle", "solver": "reference", "profile": "default", "adaptation": "chapter",
+           "pos_rmse_m": 1e-6, "force_rmse_n": 0.9, "violation_steps": 0, "solve_us_median": 3.0,
+           "solve_us_p99": 9.0, "fallback_steps": 0}
+    one = result_table([row])
+    assert "[chapter]" not in one
+    two = result_table([row, dict(row, adaptation="rls", force_rmse_n=0.01)])
+    body = two.splitlines()[2:]
+    assert body[0].split()[:3] == ["circle", "reference", "[chapter]"]
+    assert body[1].split()[:3] == ["circle", "reference", "[rls]"]
