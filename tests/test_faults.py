@@ -165,12 +165,11 @@ def test_loss_of_contact(solver):
     t, f = trace["t"].to_numpy(), trace["force_true_n"].to_numpy()
     before, after = t < 0.5, t >= 0.5
     assert f[before][-1] > 0
-    # the run ends before the contact recovery can find the surface again (0.2 s timeout,
-    # then 5 cm at 0.05 m/s: tests/test_recovery.py); it is searching by then
+    # the chapter's law has no contact recovery (tests/test_recovery.py runs it on): the
+    # controller settles "into" the old plane and never finds the moved surface
     assert np.all(f[after] == 0.0)
     cs = trace["contact_state"].to_numpy()
-    np.testing.assert_array_equal(cs[t >= 0.75], 2)
-    assert np.all(cs[(t >= 0.1) & (t < 0.65)] == 1)
+    assert np.all(cs[t >= 0.1] == 1) and not (cs == 2).any()
     # no force information → Ŵ frozen from the loss on (the contact gate of NOTES.md)
     for c in ("kp_hat", "kd_hat"):
         v = trace[c].to_numpy()[after]

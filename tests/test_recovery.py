@@ -82,6 +82,8 @@ def lost(request):
     law, dist = request.param
     d = circle(5.0, contact_loss_time=1.0, contact_loss_distance=dist)
     d["controller"]["adaptation"] = law
+    if law == "chapter":
+        d["controller"]["contact_recovery"] = True  # on by default for the other laws only
     sc = scenario_from_dict(d, source="<test>")
     sim = Simulation(sc, "reference")
     return law, dist, sc, sim, sim.run()
@@ -137,3 +139,19 @@ def test_without_recovery_the_moved_surface_is_never_found():
     tr = sim.run()
     t, f = tr["t"].to_numpy(), tr["force_true_n"].to_numpy()
     assert np.all(f[t >= 1.0] == 0.0) and SEARCH not in set(tr["contact_state"])
+
+
+def test_recovery_defaults_by_law():
+    """Off for the chapter's law unless asked for (its loop has none), on for the others."""
+    base = circle(1.0)
+    for law, given, expected in (("chapter", None, False), ("rls", None, True),
+                                 ("normalized", None, True), ("chapter", True, True),
+                                 ("rls", False, False)):
+        d = copy.deepcopy(base)
+        d["controller"]["adaptation"] = law
+        if given is not None:
+            d["controller"]["contact_recovery"] = given
+        sc = scenario_from_dict(d, source="<test>")
+        assert sc.controller.recovers_contact is expected, (law, given)
+        ctl = Simulation(sc, "reference").controller
+        assert (ctl.recovery.timeout_s == 0.2) is expected

@@ -123,6 +123,15 @@ class ControllerSpec:
     estimate_surface_offset: bool = False
     contact_timeout: float = 0.2
     search_speed: float = 0.05
+    contact_recovery: bool | None = None
+
+    @property
+    def recovers_contact(self) -> bool:
+        """Whether the controller searches for a lost contact: ``contact_recovery`` when given,
+        else on for every law but the chapter's (whose loop, and results, have no recovery)."""
+        if self.contact_recovery is not None:
+            return self.contact_recovery
+        return self.adaptation != "chapter"
 
 
 @dataclass(frozen=True)
@@ -283,7 +292,7 @@ class _Reader:
             raise self.err(k, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
         return v
 
-    def boolean(self, k: str, default: bool) -> bool:
+    def boolean(self, k: str, default: bool | None) -> bool | None:
         v = self.raw(k, False)
         if v is None:
             return default
@@ -563,6 +572,7 @@ def _parse_controller(top: _Reader, n_params: int = 4) -> ControllerSpec:
         estimate_surface_offset=r.boolean("estimate_surface_offset", d.estimate_surface_offset),
         contact_timeout=r.number("contact_timeout", d.contact_timeout, positive=True),
         search_speed=r.number("search_speed", d.search_speed, positive=True),
+        contact_recovery=r.boolean("contact_recovery", None),  # None: by law (recovers_contact)
     )
     r.finish()
     return c

@@ -129,7 +129,9 @@ class Controller:
         # admittance damping floor dt·K̂p (step 2 of the module docstring); 0 for the chapter's
         self._kd_floor_per_kp = 0.0 if self.law.name == "chapter" else self.dt
         self.estimate_offset = bool(config.estimate_surface_offset)
-        self.recovery = ContactRecovery(config.contact_timeout, config.search_speed)
+        # recovery off: a timeout that never expires (the contact state is still tracked)
+        self.recovery = ContactRecovery(config.contact_timeout if config.recovers_contact
+                                        else math.inf, config.search_speed)
         self._p0 = np.array(params0, float)
         self._p_range = config.length_range if params_range is None else np.asarray(params_range, float)
         self._w0 = (float(stiffness0), float(damping0))

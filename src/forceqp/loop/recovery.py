@@ -15,9 +15,11 @@ On the return of the contact the controller moves its believed surface to where 
 returned (:meth:`forceqp.loop.controller.Controller.step`); with the old belief (3.9) would
 read the new contact as centimetres of penetration and pull away.
 
-The threshold sits well above a force sensor's noise and well below any desired force, so the
-chapter's scenarios, which never lose contact, never leave states 0 and 1 and keep their
-numbers. To switch recovery off, set ``contact_timeout`` longer than the run.
+The threshold sits well above a force sensor's noise and well below any desired force.
+Recovery is on by default for every adaptation law but the chapter's (``[controller]
+contact_recovery``, default: ``adaptation != "chapter"``): the chapter's loop has no recovery,
+and its scenarios keep their results (with a lagging backend the tool can lose the contact
+there). With recovery off the timeout never expires and the state stays 0 or 1.
 """
 
 from __future__ import annotations
