@@ -38,8 +38,10 @@ import pytest
 
 DATA = Path(__file__).parent / "data"
 
-#: Scenarios whose recorded QP sequences the solver-only benchmark replays (all shipped ones).
-SCENARIOS: tuple[str, ...] = ("circle", "rhodonea", "fixed-points", "fixed-point-pjmi", "fixed-point-pjmi-neg")
+#: Scenarios whose recorded QP sequences the solver-only benchmark replays: the chapter's five
+#: and two robots' (the 7-joint Panda, the 6-joint UR5e with its square 6×6 pose task).
+SCENARIOS: tuple[str, ...] = ("circle", "rhodonea", "fixed-points", "fixed-point-pjmi", "fixed-point-pjmi-neg",
+                             "panda-circle", "ur5e-circle")
 #: Length of each recorded sequence (s of closed loop with ``reference``, from t = 0: the
 #: approach with its infeasible steps, first contact and tracking).
 SEQUENCE_SECONDS = 3.0
