@@ -15,7 +15,6 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 import qpsolvers
-from numba import njit
 
 from ..errors import SettingError
 
@@ -69,22 +68,6 @@ class StepSolution:
     def found(self) -> bool:
         """True when the backend claims an optimal solution."""
         return self.status is Status.OPTIMAL
-
-
-@njit(cache=True)
-def positive_diagonal(P: np.ndarray, d: np.ndarray) -> bool:
-    """d ← diag(P); False unless P is diagonal with finite positive entries (the step QP's P)."""
-    n = P.shape[0]
-    for i in range(n):
-        for j in range(n):
-            v = P[i, j]
-            if i == j:
-                if not (v > 0.0 and v < np.inf):
-                    return False
-                d[i] = v
-            elif v != 0.0:
-                return False
-    return True
 
 
 def eq_residual(problem: qpsolvers.Problem, x: np.ndarray) -> float:

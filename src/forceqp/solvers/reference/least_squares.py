@@ -37,6 +37,25 @@ from .workspace import (BV_ANORM, BV_P, BV_R, DIAG, I_FREE, I_IDX, I_PERM, KKT_P
 STAGE2_TOL = 1e-10
 
 
+@njit(cache=True)
+def _stage1_residual(A, b, x1, r, b2):
+    """r ← b − A x₁ and b₂ ← A x₁ (the stage-2 right-hand side); returns (‖r‖₂, ‖b₂‖∞)."""
+    m, n = A.shape
+    rn = 0.0
+    bn = 0.0
+    for k in range(m):
+        acc = b[k]
+        acc2 = 0.0
+        for i in range(n):
+            acc -= A[k, i] * x1[i]
+            acc2 += A[k, i] * x1[i]
+        r[k] = acc
+        b2[k] = acc2
+        rn += acc * acc
+        bn = max(bn, abs(acc2))
+    return math.sqrt(rn), bn
+
+
 @njit(cache=True, error_model="numpy")
 def bvls(A, b, lb, ub, x, maxit, pat, guess, vec, mat, iw):
     """Stage 1: x ← a minimiser of ‖A x − b‖² over lb ≤ x ≤ ub (primal active set).
@@ -187,19 +206,7 @@ def stage2_closed_form(d, q, A, b, lb, ub, x1, lam, x, z, vec, mat, iw):
     B = mat[S2_B]
     idx = iw[I_IDX]
     perm = iw[I_PERM]
-    rn = 0.0
-    bn = 0.0
-    for k in range(m):
-        acc = b[k]
-        acc2 = 0.0
-        for i in range(n):
-            acc -= A[k, i] * x1[i]
-            acc2 += A[k, i] * x1[i]
-        r[k] = acc
-        b2[k] = acc2
-        rn += acc * acc
-        bn = max(bn, abs(acc2))
-    rn = math.sqrt(rn)
+    rn, bn = _stage1_residual(A, b, x1, r, b2)
     nf = 0
     for i in range(n):
         zero = True
@@ -311,19 +318,7 @@ def stage2_pinned(d, q, A, b, lb, ub, x1, lam, x, u, z, maxit, vec, mat):
     lb2 = vec[PIN_LB]
     ub2 = vec[PIN_UB]
     pin = vec[PIN_G]
-    rn = 0.0
-    bn = 0.0
-    for k in range(m):
-        acc = b[k]
-        acc2 = 0.0
-        for i in range(n):
-            acc -= A[k, i] * x1[i]
-            acc2 += A[k, i] * x1[i]
-        r[k] = acc
-        b2[k] = acc2
-        rn += acc * acc
-        bn = max(bn, abs(acc2))
-    rn = math.sqrt(rn)
+    rn, bn = _stage1_residual(A, b, x1, r, b2)
     for i in range(n):
         lb2[i] = lb[i]
         ub2[i] = ub[i]
