@@ -263,45 +263,15 @@ def test_robots_lists_the_shipped_robots(capsys):
     assert all(ln.rstrip() != ln.split()[0] for ln in lines[1:])  # a source on every line
 
 
-def _erd_ur5() -> str:
-    from importlib import metadata
-
-    return str(metadata.distribution("example-robot-data").locate_file(
-        "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"))
-
-
 def test_run_a_third_party_urdf_named_by_absolute_path_with_figures(tmp_path):
     """`forceqp run my.toml` with example-robot-data's UR5 (a URDF nobody here wrote)."""
     import xml.etree.ElementTree as ET
 
-    urdf = _erd_ur5()
+    from test_scenario_robot import ERD_UR5, _ur5  # the same user scenario, one copy
+
+    urdf = ERD_UR5
     toml = tmp_path / "my.toml"
-    toml.write_text(f'''
-name = "my-ur5"
-duration = 13.0
-dt = 0.001
-task = "pose"
-[robot]
-model = "urdf"
-urdf = "{urdf}"
-end_effector = "tool0"
-theta0 = [0.0, -1.9, 1.9, -1.5707963267948966, -1.5707963267948966, 0.0]
-[surface]
-point = [0.3495019340830111, 0.10915, 0.39303653726715116]
-normal = [0.0, 0.0, 1.0]
-stiffness = 5000.0
-damping = 20.0
-[path]
-type = "circle"
-center = [0.2495019340830111, 0.10915, 0.39303653726715116]
-radius = 0.1
-omega = 0.5
-u = [1.0, 0.0, 0.0]
-v = [0.0, 1.0, 0.0]
-[force]
-type = "constant"
-value = 20.0
-''', encoding="utf-8")
+    toml.write_text(_ur5(urdf=urdf), encoding="utf-8")
     out = tmp_path / "run"
     assert main(["run", str(toml), "--solver", "reference", "--duration", "0.4", "--replay", "--out", str(out)]) == 0
     df = _check_summary_file(out / "summary.csv", 1)
@@ -309,7 +279,7 @@ value = 20.0
     trace = pd.read_csv(out / "trace.csv")
     assert "theta_6" in trace.columns and "theta_7" not in trace.columns
     _check_against_trace(df.iloc[0], trace, 6)
-    assert _is_png(out / "figures" / "my-ur5.png") and (out / "replay.html").is_file()
+    assert _is_png(out / "figures" / "user.png") and (out / "replay.html").is_file()
 
 
 @pytest.mark.parametrize("scenario", ["panda-circle", "ur5e-circle"])
