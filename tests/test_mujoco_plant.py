@@ -129,28 +129,48 @@ def test_xdot_is_the_true_jacobian_times_measured_theta_dot():
     np.testing.assert_allclose(s.x, hold.data.oMf[hold.tool].translation, atol=1e-12)
 
 
-@pytest.mark.parametrize("mu", [0.3, 0.6])
-def test_sliding_friction_is_mu_times_normal_force(mu):
-    """Pressed ~20 N and sliding at 5 cm/s along x: |F_t| = μ F_n and F_t opposes the motion."""
-    plant = make_plant(friction=mu)
+def slide(plant, speed, steps=300, skip=100, depth=0.004):
+    """Press ``depth`` and slide along x at ``speed``; yield (reading, plant) after ``skip``."""
     hold = Hold()
-    s = press(plant, 0.004, seconds=0.5, hold=hold)
+    s = press(plant, depth, seconds=0.5, hold=hold)
     target = s.x.copy()
-    target[2] = PLANE_Z - 0.004
-    v = np.array([0.05, 0.0, 0.0])
-    ratios = []
-    for k in range(400):
+    target[2] = PLANE_Z - depth
+    v = np.array([speed, 0.0, 0.0])
+    for k in range(steps):
         s = plant.sense()
-        if k >= 100:
-            fn, ft = plant.contact_normal_force(), plant.contact_friction_force()
-            ratios.append(ft / fn)
-            # the F/T sensor sees the same contact force (its reading is −F on the tool):
-            # the friction on the tool points against its velocity (−x) and has size |F_t|
-            on_tool = -plant.sensor_force_world()
-            assert on_tool[0] < 0.0
-            assert math.hypot(on_tool[0], on_tool[1]) == pytest.approx(ft, rel=0.01)
+        if k >= skip:
+            yield s
         assert plant.step(hold.omega(s.theta, target + v * (k * DT), v), DT)
+
+
+@pytest.mark.parametrize("mu, speed", [(0.3, 0.05), (0.6, 0.05), (0.3, 0.2), (0.3, 0.5)])
+def test_sliding_friction_is_mu_times_normal_force(mu, speed):
+    """Pressed ~20 N and sliding along x: the F/T sensor (MuJoCo's interaction force between the
+    tool and its link) reads |F_t| = μ F_n with F_n MuJoCo's contact force, F_t against the
+    motion, and the normal force stays steady (no chatter; MuJoCo's own friction cone loses
+    the contact on a share of these samples from 0.1 m/s on)."""
+    plant = make_plant(friction=mu)
+    ratios, normal = [], []
+    for _ in slide(plant, speed):
+        fn = plant.contact_normal_force()
+        on_tool = -plant.sensor_force_world()  # the sensor reads −F on the tool
+        assert on_tool[0] < 0.0
+        ratios.append(math.hypot(on_tool[0], on_tool[1]) / fn)
+        normal.append(fn)
     assert np.abs(np.array(ratios) / mu - 1.0).max() <= 0.02
+    normal = np.array(normal)
+    assert normal.min() > 15.0 and normal.std() <= 0.01 * normal.mean()
+
+
+def test_force_is_that_of_the_last_physics_step():
+    """While sliding, the surface body is at rest on its spring: the contact force and the sensor
+    reading equal k·deflection + d·(its velocity) (its own equation of motion: measured 6e-5
+    relative; a force recomputed at the reading time with the previous set-point: 2.4e-3)."""
+    plant = make_plant(friction=0.3)
+    for s in slide(plant, 0.2):
+        spring = K * plant.surface_deflection() - D * plant.d.qvel[plant._s_vadr]
+        assert s.force_true == pytest.approx(spring, rel=5e-4)
+        assert s.force == pytest.approx(spring, rel=5e-4)
 
 
 def test_no_friction_when_mu_is_zero():
@@ -182,7 +202,7 @@ def test_contact_loss_moves_the_surface_away():
         plant.step(hold.omega(s.theta, target), DT)
     assert before[1] > 15.0
     assert after[0] == pytest.approx(before[0] - 0.05, abs=1e-3)
-    assert after[1] == 0.0 and after[2] == 0.0
+    assert after[1] == 0.0 and after[2] == pytest.approx(0.0, abs=1e-9)
     assert plant.sense().force_true == 0.0
     plant.reset(THETA0)  # re-armed, surface back at its place
     assert plant.surface_offset() == pytest.approx(PLANE_Z, abs=1e-12)
@@ -253,7 +273,7 @@ def test_scenario_builds_the_physics_plant():
     plant = mujoco_plant_from_scenario(sc)
     assert isinstance(plant, MujocoPlant) and plant.h == 0.0005
     assert plant.m.opt.timestep == 0.0005
-    assert plant.m.pair_friction[0][0] == 0.3
+    assert plant.friction == 0.3 and plant.m.pair_dim[0] == 1  # Coulomb friction by the plant
     assert plant.m.body_mass[mujoco.mj_name2id(plant.m, mujoco.mjtObj.mjOBJ_BODY, mm.SURFACE_BODY)] == 0.05
     from forceqp.errors import ScenarioError
     from forceqp.robots.iiwa_dh import build_model
@@ -302,8 +322,10 @@ def test_closed_loop_on_circle_mujoco():
     assert df["angle_violation"].max() == 0.0
     lim = sim.controller.robot.limits
     excess = np.maximum(0.0, np.maximum(dq - lim.dtheta_max, lim.dtheta_min - dq)).max(axis=1)
-    assert excess[t >= 0.1].max() <= 0.01      # the impact's after-shock
-    assert excess[t >= 0.3].max() == 0.0
+    # within the limits after 0.1 s (the target), up to the servo ripple on a saturated command
+    assert excess[t >= 0.1].max() <= 1e-4      # measured 3.3e-5 rad/s at 0.1 s, on a 2 rad/s limit
+    # the contact holds from 50 ms on (the impact at 10 ms bounces for a few ms)
+    assert (df["force_true_n"].to_numpy()[t >= 0.05] > 0.0).all()
     track = np.abs(dq[1:] - cmd[:-1]).max(axis=1)
     assert track[t[1:] >= 0.5].max() <= 1e-3
     # the contact happens, the force reading is the sensor's (no faults: equal to the truth)
@@ -323,11 +345,12 @@ def test_force_error_with_exact_estimates_is_small():
     data["surface"]["stiffness_estimate"] = data["surface"]["stiffness"]
     data["surface"]["damping_estimate"] = data["surface"]["damping"]
     data["robot"]["lengths_estimate"] = data["robot"]["lengths"]
+    data["controller"]["adapt"] = False  # the estimates stay the truth
     data["duration"] = 3.0
     df = Simulation(scenario_from_dict(data), "reference").run()
     late = df["t"].to_numpy() >= 2.0
     err = (df["force_true_n"] - df["force_d_n"]).to_numpy()[late]
-    assert np.sqrt(np.mean(err**2)) <= 0.12
+    assert np.sqrt(np.mean(err**2)) <= 0.05  # the issue's target
 
 
 def test_unstable_physics_is_a_failed_step():

@@ -24,10 +24,13 @@ turns it into an ``mujoco.MjSpec`` without going through URDF or meshes:
   F = k_p s (plus the contact's own, much smaller compliance). Gravity is compensated on the
   arm bodies and on the surface body (MuJoCo's ``gravcomp``), so the plane rests where the
   scenario puts it.
-* the tool–surface contact is one explicit contact pair (condim 3, elliptic cone: sliding
-  friction |F_t| = μ F_n) with the stiffest normal contact MuJoCo allows at the timestep (time
-  constant 2·timestep, damping ratio 1, MuJoCo's default impedance), friction rows at time
-  constant 4·timestep (:data:`FRICTION_TIMECONST_STEPS`); all other collisions are off.
+* the tool–surface contact is one explicit, frictionless contact pair (condim 1) with the
+  stiffest normal contact MuJoCo allows at the timestep (time constant 2·timestep, damping
+  ratio 1) and a constant impedance :data:`CONTACT_SOLIMP`; all other collisions are off. The
+  sliding friction is not MuJoCo's: the plant applies Coulomb's law to the tool
+  (:mod:`forceqp.loop.mujoco_plant`). MuJoCo's soft friction cone couples the normal force
+  to the slip velocity: above about 0.1 m/s of sliding under 20 N the light sprung surface
+  bounces off the tool (``benchmarks/mujoco_friction.py`` measures it).
 * a position servo per arm joint (MuJoCo ``general`` actuator, affine bias):
   τ_i = k_p,i (u_i − θ_i) − k_v,i θ̇_i, with the plant writing u_i = q_cmd,i + (k_v,i/k_p,i) ω_i,
   i.e. τ_i = k_p,i (q_cmd,i − θ_i) + k_v,i (ω_i − θ̇_i).
@@ -55,14 +58,10 @@ FT_FORCE = "ft_force"
 FT_TORQUE = "ft_torque"
 #: Half extents (m) of the surface box: lateral, thickness.
 SURFACE_HALF = (1.0, 0.01)
-#: Contact impedance (solimp): MuJoCo's default. A stiffer impedance (0.99) with friction on the
-#: light sprung surface makes the contact chatter (lost on a share of the control samples).
-
-CONTACT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
-#: Time constant of the contact's friction rows, in physics steps (the normal rows: 2, MuJoCo's
-#: minimum). Friction rows as stiff as the normal ones make the sliding contact on the light
-#: sprung surface spike periodically (one-sample normal-force pulses while sliding).
-FRICTION_TIMECONST_STEPS = 4.0
+#: Contact impedance (solimp): a constant d = 0.995 over the whole penetration range (MuJoCo's
+#: default ramps 0.9 → 0.95 over 1 mm). The contact's static compliance scales with (1 − d)/d:
+#: about 1.3 µm of penetration at 20 N on the shipped arms, against 28 µm with the default.
+CONTACT_SOLIMP = (0.995, 0.995, 0.001, 0.5, 2.0)
 #: A position limit beyond this (rad or m) counts as no limit (Pinocchio's default is ±DBL_MAX).
 NO_LIMIT = 1.0e10
 
@@ -85,7 +84,7 @@ class PlantGeometry:
         tool_frame: Pinocchio frame id of the controlled point.
         plane_point, plane_normal: the surface plane (unit normal out of the material).
         stiffness, damping: the surface spring k_p (N/m) and damper k_d (N·s/m).
-        friction: tool–surface sliding friction μ.
+        friction: tool–surface sliding friction μ (applied by the plant, not by MuJoCo).
         tool_radius: sphere radius r (m).
         surface_mass: mass of the sprung surface body (kg).
         timestep: physics step h (s).
@@ -237,12 +236,9 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
     surf.add_geom(name=SURFACE_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lat, lat, thick],
                   pos=[0.0, 0.0, -thick], contype=0, conaffinity=0, mass=0.0,
                   rgba=[0.6, 0.6, 0.7, 1.0])
-    mu = float(geo.friction)
-    spec.add_pair(name="tool_surface", geomname1=TOOL_GEOM, geomname2=SURFACE_GEOM,
-                  condim=3 if mu > 0.0 else 1,  # MuJoCo floors μ at 1e-5: μ = 0 is condim 1
-                  friction=[mu, mu, 0.0, 0.0, 0.0], solref=[2.0 * geo.timestep, 1.0],
-                  solreffriction=[FRICTION_TIMECONST_STEPS * geo.timestep, 1.0],
-                  solimp=list(CONTACT_SOLIMP), margin=0.0, gap=0.0)
+    spec.add_pair(name="tool_surface", geomname1=TOOL_GEOM, geomname2=SURFACE_GEOM, condim=1,
+                  solref=[2.0 * geo.timestep, 1.0], solimp=list(CONTACT_SOLIMP),
+                  margin=0.0, gap=0.0)
 
     # position servos with affine bias: tau = kp*ctrl - kp*q - kv*qdot
     for j in range(1, model.njoints):

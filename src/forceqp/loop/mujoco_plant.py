@@ -4,6 +4,19 @@ The world is generated from the robot's Pinocchio model (:mod:`forceqp.loop.mujo
 arm's rigid-body dynamics, a position servo per joint, a tool sphere in frictional contact with
 a sprung surface, and a 6-axis force/torque sensor at the tool.
 
+Friction (Coulomb's law, applied by the plant on the tool at each physics step): with F_n the
+contact's normal force of the previous step and v_t the tool point's velocity in the surface
+plane (the surface moves along n only),
+
+    F_t = −μ F_n v_t / max(|v_t|, v_reg),     v_reg = max(V_SLIP, μ F_n h / (2 m_t)),
+
+i.e. |F_t| = μ F_n while sliding faster than v_reg and a viscous law below it; m_t is the
+smallest effective mass of the arm at the tool in the surface plane (at θ0), so the explicit
+viscous part stays inside the stability bound of the time step (h c / m_t ≤ 1/2 for the slope
+c = μ F_n / v_reg). The force goes to the tool body as an external force at the tool point, so
+the F/T sensor reads it. MuJoCo's own friction cone is not used (see
+:mod:`forceqp.loop.mujoco_model`).
+
 Command (a real arm's position interface fed with a velocity): over the control period
 [t_k, t_k + dt) split into N = dt/h physics steps of length h, the servo set-point is ramped,
 
@@ -14,16 +27,22 @@ Command (a real arm's position interface fed with a velocity): over the control 
 with gravity compensated by MuJoCo (``gravcomp``). The arm therefore follows ω with a servo lag;
 θ and θ̇ are whatever the dynamics make of it.
 
-Sensing at t_k (one ``mj_forward`` at the current state): θ, θ̇ from the joint encoders; the tool
-position x and rotation R from the tool site; ẋ = J(θ) θ̇ with the site Jacobian of the true
-model (eq. 3.3's J, not the command); the force reading is the sensor's force along the surface
-normal n: MuJoCo's force sensor on the tool site gives the interaction force between the tool body
-and its parent link in the site frame, f_s, which for a massless tool pressed by the surface
-with force F n is f_s = −F R_siteᵀ n (``tests/test_mujoco_plant.py`` checks the sign), so
+Sensing at t_k: θ, θ̇ from the joint encoders; the tool position x and rotation R from the tool
+site; ẋ = J(θ) θ̇ with the site Jacobian of the true model (eq. 3.3's J, not the command). The
+forces are those that acted over the last physics step [t_k − h, t_k): MuJoCo computes the
+constraint forces and the acceleration-stage sensors at the start of each step, with that step's
+set-point, and keeps them constant over it. They are latched right after the period's last
+``mj_step2``; recomputing them at t_k would pair the new state with the old set-point (a force
+that never acts: up to 0.2 N off on circle-mujoco). The force reading is the sensor's force
+along the surface normal n: MuJoCo's force sensor on the tool site gives the interaction force
+between the tool body and its parent link in the site frame, f_s, which for a massless tool
+pressed by the surface with force F n is f_s = −F R_siteᵀ n (``tests/test_mujoco_plant.py``
+checks the sign), so
 
     F_meas = −n · (R_site f_s)        (the tool is massless: the sensor reads the contact alone),
 then the sensor faults (:class:`~forceqp.contact.ForceSensor`: noise, bias, dropout).
-``force_true`` is the normal component of the tool–surface contact force (``mj_contactForce``).
+``force_true`` is the normal component of the tool–surface contact force (``mj_contactForce``)
+over the same step.
 
 World faults act physically at the first sensing time ≥ their time: loss of contact moves the
 surface body and its spring's anchor away along −n by the fault's distance (the spring keeps
@@ -53,6 +72,34 @@ from .plant import Plant, Sensed
 
 #: A joint angle beyond this (rad) counts as a runaway state (as the kinematic plant).
 RUNAWAY_RAD = 1.0e3
+#: Slip speed (m/s) below which the Coulomb friction turns viscous (the smallest v_reg).
+V_SLIP = 1.0e-3
+
+
+@njit(cache=True)
+def _coulomb(jacp, qvel, n, mu, fn, v_floor, h_over_2m, point, com, xfrc):
+    """Write the Coulomb friction on the tool into ``xfrc`` (force, torque about ``com``; module
+    docstring) from the tool point's Jacobian ``jacp`` (3 × nv) and ``qvel``; return |F_t|."""
+    v = np.zeros(3)
+    for r in range(3):
+        acc = 0.0
+        for i in range(qvel.shape[0]):
+            acc += jacp[r, i] * qvel[i]
+        v[r] = acc
+    vn = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+    for r in range(3):
+        v[r] -= vn * n[r]
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    limit = mu * fn
+    v_reg = max(v_floor, limit * h_over_2m)
+    g = -limit / max(speed, v_reg)
+    f0, f1, f2 = g * v[0], g * v[1], g * v[2]
+    r0, r1, r2 = point[0] - com[0], point[1] - com[1], point[2] - com[2]
+    xfrc[0], xfrc[1], xfrc[2] = f0, f1, f2
+    xfrc[3] = r1 * f2 - r2 * f1
+    xfrc[4] = r2 * f0 - r0 * f2
+    xfrc[5] = r0 * f1 - r1 * f0
+    return abs(g) * speed
 
 
 @njit(cache=True)
@@ -65,9 +112,9 @@ def _normal_force(R, f, n):
 
 
 @njit(cache=True)
-def _gather(qpos, qvel, xpos, xmat, jacp, fsens, normal, theta, dtheta, x, R, xdot):
+def _gather(qpos, qvel, xpos, xmat, jacp, theta, dtheta, x, R, xdot):
     """Copy the encoders and the tool pose into the reading, ẋ = J θ̇ (the site Jacobian's first
-    n columns), and return the sensor's force along n, n · (R f_s)."""
+    n columns)."""
     n = theta.shape[0]
     for i in range(n):
         theta[i] = qpos[i]
@@ -80,7 +127,6 @@ def _gather(qpos, qvel, xpos, xmat, jacp, fsens, normal, theta, dtheta, x, R, xd
         xdot[r] = acc
         for c in range(3):
             R[r, c] = xmat[r, c]
-    return _normal_force(R, fsens, normal)
 
 
 @njit(cache=True)
@@ -135,6 +181,10 @@ class MujocoPlant(Plant):
         m, n = self.m, self.n
         self.h = float(m.opt.timestep)
         self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, mm.TOOL_SITE)
+        tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, mm.TOOL_BODY)
+        self._xfrc = self.d.xfrc_applied[tool]
+        self._tool_com = self.d.xipos[tool]
+        self.friction = self._mu = float(geometry.friction)  # μ of the Coulomb friction
         sens = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, mm.FT_FORCE)
         self._f_adr = int(m.sensor_adr[sens])
         sj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mm.SURFACE_JOINT)
@@ -152,6 +202,11 @@ class MujocoPlant(Plant):
         self._inc = np.zeros(n)
         self._jacp = np.zeros((3, m.nv))
         self._cf = np.zeros(6)
+        # forces of the last physics step (latched after its mj_step2, see the module docstring)
+        self._f_normal = self._f_tangential = self._f_sensor_n = 0.0
+        self._f_sensor_world = np.zeros(3)
+        self._f_step = 0.0  # contact normal force of the latest physics step (friction's F_n)
+        self._h_over_2m = 0.0  # h / (2 m_t), set at reset
         self._qpos = self.d.qpos[:n]
         self._qvel = self.d.qvel[:n]
         self._ctrl = self.d.ctrl
@@ -179,6 +234,20 @@ class MujocoPlant(Plant):
         self._jump_done = self._jump[0] < 0.0
         self.sensor.reset()
         mujoco.mj_forward(m, d)  # all stages at the initial state (step() expects mj_step1's)
+        self._h_over_2m = 0.5 * self.h / self._tangential_mass()
+        self._latch_forces()
+        self._f_step = self._f_normal
+
+    def _tangential_mass(self) -> float:
+        """m_t: the smallest effective mass of the arm at the tool point in the surface plane,
+        1 / λ_max(P J M⁻¹ Jᵀ P) with P = I − n nᵀ, at the current state (kg)."""
+        m, d = self.m, self.d
+        mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
+        minv_jt = np.zeros((3, m.nv))
+        mujoco.mj_solveM(m, d, minv_jt, self._jacp)
+        P = np.eye(3) - np.outer(self.normal, self.normal)
+        lam = np.linalg.eigvalsh(P @ self._jacp @ minv_jt.T @ P)[-1]
+        return 1.0 / lam if lam > 0.0 else math.inf
 
     def _time(self) -> float:
         return self._t0 + self._k * self._dt if self._dt else 0.0
@@ -194,12 +263,27 @@ class MujocoPlant(Plant):
         if not _ramp_start(omega, self._ratio, self.h, ff, inc):
             return False
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        for _ in range(self._nsub):
+        last = self._nsub - 1
+        xfrc, friction = self._xfrc, self._mu > 0.0
+        for j in range(self._nsub):
             # the data holds the position and velocity stages at the current state (mj_step1):
             # mj_step2 adds the actuation/acceleration stages with this ctrl and integrates,
             # mj_step1 prepares the next state (same result as mj_step, without recomputing)
             _ramp(qcmd, ff, inc, ctrl)
+            if friction and self._f_step > 0.0:
+                mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
+                self._f_tangential = _coulomb(self._jacp, d.qvel, self.normal, self._mu,
+                                              self._f_step, V_SLIP, self._h_over_2m, self._xpos,
+                                              self._tool_com, xfrc)
+            elif self._f_tangential:
+                xfrc[:] = 0.0
+                self._f_tangential = 0.0
             step2(m, d)
+            if j == last:
+                self._latch_forces()  # this step's forces, before mj_step1 replaces them
+                self._f_step = self._f_normal
+            else:
+                self._f_step = self.contact_force_now()
             step1(m, d)
         self._k += 1
         if self._badqacc.number > 0:  # MuJoCo reset the state after a non-finite acceleration
@@ -226,35 +310,42 @@ class MujocoPlant(Plant):
         s.t = t
         if not (self._loss_done and self._jump_done) and self._apply_faults(t):
             mujoco.mj_forward(m, d)  # the state or a spring changed: all stages again
-        else:  # positions and velocities are current (mj_step1): the acceleration stage only
-            mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+            self._latch_forces()     # the forces of the moved world
+        # positions and velocities are current (mj_step1): kinematics, Jacobian, encoders
         mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
-        fn = _gather(self._qpos, self._qvel, self._xpos, self._xmat, self._jacp, self._sdata,
-                     self.normal, s.theta, s.dtheta, s.x, s.R, s.xdot)
-        s.force_true = self.contact_normal_force() if d.ncon else 0.0
-        s.force = self.sensor.measure(-fn, t)
+        _gather(self._qpos, self._qvel, self._xpos, self._xmat, self._jacp,
+                s.theta, s.dtheta, s.x, s.R, s.xdot)
+        s.force_true = self._f_normal
+        s.force = self.sensor.measure(self._f_sensor_n, t)
         return s
 
-    # -- readings (also for tests) ------------------------------------------------------
+    def contact_force_now(self) -> float:
+        """The contact normal force of the acceleration stage just computed (N)."""
+        fn = 0.0
+        for i in range(self.d.ncon):
+            mujoco.mj_contactForce(self.m, self.d, i, self._cf)
+            fn += self._cf[0]
+        return fn
+
+    def _latch_forces(self) -> None:
+        """Store the contact and sensor forces of the acceleration stage just computed (the
+        friction magnitude is the one applied in that step)."""
+        self._f_normal = self.contact_force_now()
+        self._f_sensor_n = -_normal_force(self._xmat, self._sdata, self.normal)
+        np.dot(self._xmat, self._sdata, out=self._f_sensor_world)
+
+    # -- readings (also for tests): the forces of the last physics step ----------------
     def contact_normal_force(self) -> float:
         """Sum of the normal forces of the active contacts (N; the tool–surface pair only)."""
-        total = 0.0
-        for i in range(self.d.ncon):
-            mujoco.mj_contactForce(self.m, self.d, i, self._cf)
-            total += self._cf[0]
-        return total
+        return self._f_normal
 
     def contact_friction_force(self) -> float:
-        """|F_t| of the tool–surface contact (N): the norm of the contact's tangential force."""
-        total = 0.0
-        for i in range(self.d.ncon):
-            mujoco.mj_contactForce(self.m, self.d, i, self._cf)
-            total += math.hypot(self._cf[1], self._cf[2])
-        return total
+        """|F_t| of the Coulomb friction applied on the tool in the last physics step (N)."""
+        return self._f_tangential
 
     def sensor_force_world(self) -> np.ndarray:
         """The F/T sensor's force in the world frame, R_site f_s (N; a new array)."""
-        return self._xmat @ self._sdata
+        return self._f_sensor_world.copy()
 
     def surface_deflection(self) -> float:
         """How far the surface body sits below its spring's rest position (m, > 0 pressed)."""
