@@ -1,29 +1,35 @@
-"""Closed-loop numbers of the physics plant (issue 12), one row per backend.
+"""Closed-loop numbers of the physics plant (issue 12), one row per scenario × backend.
 
-    PYTHONPATH=src python benchmarks/mujoco_plant.py [--duration 20] [--scenario circle-mujoco]
-        [--solvers reference,proxqp,osqp,clarabel,rnn,pjmi]
+    PYTHONPATH=src python benchmarks/mujoco_plant.py [--duration 20]
+        [--scenarios circle-mujoco panda-circle-mujoco] [--solvers reference proxqp ...]
+        [--exact] [--out results/physics/closed_loop.csv]
 
-``--scenario panda-circle-mujoco`` runs the test-side Panda scenario of
-``tests/test_mujoco_panda.py`` (example-robot-data's Panda; its robot model is test-side).
+``--exact``: the estimates start at the truth (k_p, k_d, the robot's parameters) and the
+adaptation is off, so the force error is the physics' alone (the issue's "estimates equal the
+truth" target).
 
 Per run: tangential and force RMSE after the scenario's settle time (true force against F_d),
-the impact peak (max true force in the 0.5 s after the first contact), max |θ̇_k − ω_{k−1}|
-after 0.1 s (measured joint velocity against the command it follows), the first-5-ms overshoot
-of the measured θ̇ (max over joints of |θ̇| / its limit in t ≤ 5 ms), the largest measured-θ̇
-limit excursion after 0.1 s, the largest angle-limit excursion, wall and process CPU time of the
-run (on a shared machine the CPU time is the code's cost) and the median time of one control
-step plus its physics (sense → control → record → plant.step).
+the impact peak (max true force in the 0.5 s after the first contact), the number of control
+samples without contact from 50 ms after the first contact on, max |θ̇_k − ω_{k−1}| after 0.1 s
+and after 0.5 s (measured joint velocity against the command it follows), the first-5-ms
+overshoot of the measured θ̇ (max over joints of |θ̇| / its limit in t ≤ 5 ms), the largest
+measured-θ̇ limit excursion after 0.1 s, the largest angle-limit excursion, wall and process CPU
+time of the run (on a shared machine the CPU time is the code's cost) and the median and p99 time
+of one control step plus its physics (sense → control → record → plant.step).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import pathlib
 import time
 
 import numpy as np
 
 from forceqp.loop.simulator import Simulation
 from forceqp.metrics import steady_state_mask, tangential_error
+from forceqp.scenario import load_scenario
 
 
 def _max(a) -> float:
@@ -36,40 +42,24 @@ def _rms(a) -> float:
     return float(np.sqrt(np.mean(a**2))) if a.size else float("nan")
 
 
-def run(scenario: str, solver: str, duration: float | None) -> dict:
-    if scenario == "panda-circle-mujoco":  # test-side (tests/test_mujoco_panda.py)
-        return run_panda(solver, duration)
-    sim = Simulation(scenario, solver, duration=duration)
-    return measure(sim.scenario, sim.controller, sim.plant, lambda obs: sim.run(observer=obs), solver)
+def exact_estimates(scenario):
+    """The scenario with its estimates at the truth and the adaptation off."""
+    import dataclasses
+
+    sc = load_scenario(scenario)
+    surface = dataclasses.replace(sc.surface, stiffness_estimate=sc.surface.stiffness,
+                                  damping_estimate=sc.surface.damping)
+    robot = dataclasses.replace(sc.robot, lengths_estimate=np.array(sc.robot.lengths, float))
+    controller = dataclasses.replace(sc.controller, adapt=False)
+    return dataclasses.replace(sc, surface=surface, robot=robot, controller=controller)
 
 
-def run_panda(solver: str, duration: float | None) -> dict:
-    import pathlib
-    import sys
-
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-    from test_mujoco_panda import panda_arm, panda_scenario
-
-    from forceqp.loop.controller import Controller
-    from forceqp.loop.mujoco_plant import mujoco_plant_from_scenario
-    from forceqp.loop.simulator import run_steps
-    from forceqp.loop.warmup import warm_up
-    from forceqp.trace import TraceBuffer
-
-    model, tool = panda_arm()
-    sc, robot = panda_scenario(model, tool, duration or 20.0)
-    ctl = Controller.from_scenario(sc, solver, robot=robot)
-    plant = mujoco_plant_from_scenario(sc, model=model, tool_frame=tool)
-    warm_up(ctl, plant, sc.robot.theta0, sc.dt, run_steps, steps=50)
-
-    def go(observer):
-        trace = TraceBuffer(sc.steps, 7, 4)
-        _, diverged, _ = run_steps(ctl, plant, sc.robot.theta0, sc.dt, sc.steps, trace, observer)
-        df = trace.to_frame()
-        df.attrs["diverged"] = diverged
-        return df
-
-    return measure(sc, ctl, plant, go, solver)
+def run(scenario: str, solver: str, duration: float | None, exact: bool = False) -> dict:
+    sim = Simulation(exact_estimates(scenario) if exact else scenario, solver, duration=duration)
+    row = {"scenario": scenario, "estimates": "exact" if exact else "scenario"}
+    row.update(measure(sim.scenario, sim.controller, sim.plant,
+                       lambda obs: sim.run(observer=obs), solver))
+    return row
 
 
 def measure(sc, controller, plant, run_loop, solver: str) -> dict:
@@ -102,7 +92,11 @@ def measure(sc, controller, plant, run_loop, solver: str) -> dict:
     touch = np.nonzero(f_true > 0)[0]
     impact = _max(f_true[touch[0]:][t[touch[0]:] <= t[touch[0]] + 0.5]) if touch.size else 0.0
     late = t >= 0.1
-    track = _max(np.abs(dq[1:] - cmd[:-1])[late[1:]])
+    gap = np.abs(dq[1:] - cmd[:-1])
+    track = _max(gap[late[1:]])
+    track_05 = _max(gap[t[1:] >= 0.5])
+    held = t >= (t[touch[0]] + 0.05 if touch.size else np.inf)
+    lost = int(np.sum(f_true[held] <= 0.0))
     lim = controller.robot.limits
     ratio = np.maximum(dq / lim.dtheta_max, dq / lim.dtheta_min)
     early = t <= 0.005 + 1e-12
@@ -112,7 +106,9 @@ def measure(sc, controller, plant, run_loop, solver: str) -> dict:
         "pos_rmse_mm": 1e3 * _rms(e_t[ss]),
         "force_rmse_n": _rms(ferr[ss]),
         "impact_peak_n": impact,
+        "contact_lost_samples": lost,
         "qdot_track_err_max": track,
+        "qdot_track_err_after_0.5s": track_05,
         "qdot_over_limit_5ms": _max(ratio[early]),
         "qdot_excess_after_0.1s": _max(vel_exc[late]),
         "angle_violation_max": float(df["angle_violation"].max()),
@@ -120,19 +116,32 @@ def measure(sc, controller, plant, run_loop, solver: str) -> dict:
         "wall_s": wall,
         "cpu_s": cpu,
         "step_plus_physics_us_median": float(np.median(t_step[1:])) if t.size > 1 else float("nan"),
+        "step_plus_physics_us_p99": float(np.percentile(t_step[1:], 99)) if t.size > 1 else float("nan"),
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scenario", default="circle-mujoco")
+    ap.add_argument("--scenarios", nargs="+", default=["circle-mujoco", "panda-circle-mujoco"])
     ap.add_argument("--duration", type=float, default=None)
-    ap.add_argument("--solvers", default="reference,proxqp,osqp,clarabel,rnn,pjmi")
+    ap.add_argument("--solvers", nargs="+",
+                    default=["reference", "proxqp", "osqp", "clarabel", "rnn", "pjmi"])
+    ap.add_argument("--exact", action="store_true", help="estimates at the truth, adaptation off")
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the rows to CSV")
     a = ap.parse_args()
-    for solver in a.solvers.split(","):
-        row = run(a.scenario, solver, a.duration)
-        print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()),
-              flush=True)
+    rows = []
+    for scenario in a.scenarios:
+        for solver in a.solvers:
+            row = run(scenario, solver, a.duration, a.exact)
+            rows.append(row)
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in row.items()), flush=True)
+    if a.out is not None:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        with a.out.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
 
 
 if __name__ == "__main__":

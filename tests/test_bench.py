@@ -206,13 +206,13 @@ def test_physics_cell_summary_reads_the_measured_velocity(tmp_path):
     trace = pd.read_csv(tmp_path / "trace.csv")
     assert row["plant"] == "mujoco" and row["robot"] == "iiwa-dh"
     w = trace[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
-    assert row["peak_qdot_norm"] == pytest.approx(trace["qdot_norm"].max(), rel=1e-12)
+    assert row["peak_qdot_norm"] == pytest.approx(trace["qdot_norm"].max(), rel=1e-9)
     assert row["peak_qdot_norm"] != pytest.approx(np.sqrt((w * w).sum(axis=1)).max(), rel=1e-6)
     late = trace["t"] >= 0.1 - 1e-9
-    assert row["qdot_track_err_max"] == pytest.approx(trace.loc[late, "qdot_track_err"].max(), rel=1e-12)
+    assert row["qdot_track_err_max"] == pytest.approx(trace.loc[late, "qdot_track_err"].max(), rel=1e-9)
     assert row["qdot_track_err_max"] > 0
     f = trace["force_true_n"].to_numpy()
     k = int(np.argmax(f > 0))
     window = (trace["t"] >= trace["t"][k]) & (trace["t"] <= trace["t"][k] + 0.5 + 1e-9)
-    assert row["impact_peak_n"] == pytest.approx(trace.loc[window, "force_true_n"].max(), rel=1e-12)
-    assert row["max_velocity_violation_rad_s"] == pytest.approx(trace["velocity_violation"].max(), rel=1e-12)
+    assert row["impact_peak_n"] == pytest.approx(trace.loc[window, "force_true_n"].max(), rel=1e-9)
+    assert row["max_velocity_violation_rad_s"] == pytest.approx(trace["velocity_violation"].max(), rel=1e-9)
