@@ -29,8 +29,8 @@ turns it into an ``mujoco.MjSpec`` without going through URDF or meshes:
   ratio 1) and a constant impedance :data:`CONTACT_SOLIMP`; all other collisions are off. The
   sliding friction is not MuJoCo's: the plant applies Coulomb's law to the tool
   (:mod:`forceqp.loop.mujoco_plant`). MuJoCo's soft friction cone couples the normal force
-  to the slip velocity: above about 0.1 m/s of sliding under 20 N the light sprung surface
-  bounces off the tool (``benchmarks/mujoco_friction.py`` measures it).
+  to the slip velocity: sliding fast, the light sprung surface bounces off the tool
+  (``benchmarks/mujoco_friction.py`` measures it).
 * a position servo per arm joint (MuJoCo ``general`` actuator, affine bias):
   τ_i = k_p,i (u_i − θ_i) − k_v,i θ̇_i, with the plant writing u_i = q_cmd,i + (k_v,i/k_p,i) ω_i,
   i.e. τ_i = k_p,i (q_cmd,i − θ_i) + k_v,i (ω_i − θ̇_i).
@@ -59,8 +59,8 @@ FT_TORQUE = "ft_torque"
 #: Half extents (m) of the surface box: lateral, thickness.
 SURFACE_HALF = (1.0, 0.01)
 #: Contact impedance (solimp): a constant d = 0.995 over the whole penetration range (MuJoCo's
-#: default ramps 0.9 → 0.95 over 1 mm). The contact's static compliance scales with (1 − d)/d:
-#: about 1.3 µm of penetration at 20 N on the shipped arms, against 28 µm with the default.
+#: default ramps 0.9 → 0.95 over 1 mm). The contact's static compliance scales with (1 − d)/d,
+#: about twenty times less than with the default (README, "The physics plant").
 CONTACT_SOLIMP = (0.995, 0.995, 0.001, 0.5, 2.0)
 #: A position limit beyond this (rad or m) counts as no limit (Pinocchio's default is ±DBL_MAX).
 NO_LIMIT = 1.0e10

@@ -33,7 +33,7 @@ forces are those that acted over the last physics step [t_k − h, t_k): MuJoCo 
 constraint forces and the acceleration-stage sensors at the start of each step, with that step's
 set-point, and keeps them constant over it. They are latched right after the period's last
 ``mj_step2``; recomputing them at t_k would pair the new state with the old set-point (a force
-that never acts: up to 0.2 N off on circle-mujoco). The force reading is the sensor's force
+that never acts). The force reading is the sensor's force
 along the surface normal n: MuJoCo's force sensor on the tool site gives the interaction force
 between the tool body and its parent link in the site frame, f_s, which for a massless tool
 pressed by the surface with force F n is f_s = −F R_siteᵀ n (``tests/test_mujoco_plant.py``
