@@ -6,12 +6,12 @@
 
 ``--exact``: the estimates start at the truth (k_p, k_d, the robot's parameters) and the
 adaptation is off, so the force error is the physics' alone (the issue's "estimates equal the
-truth" target).
+truth" target). ``--friction MU`` overrides the scenarios' tool–surface friction.
 
 Per run: tangential and force RMSE after the scenario's settle time (true force against F_d),
 the impact peak (max true force in the 0.5 s after the first contact), the number of control
-samples without contact from 50 ms after the first contact on, max |θ̇_k − ω_{k−1}| after 0.1 s
-and after 0.5 s (measured joint velocity against the command it follows), the first-5-ms
+samples without contact from 50 ms after the first contact on, max |θ̇_k − ω_{k−1}| after 0.1,
+0.2 and 0.5 s (measured joint velocity against the command it follows), the first-5-ms
 overshoot of the measured θ̇ (max over joints of |θ̇| / its limit in t ≤ 5 ms), the largest
 measured-θ̇ limit excursion after 0.1 s, the largest angle-limit excursion, wall and process CPU
 time of the run (on a shared machine the CPU time is the code's cost) and the median and p99 time
@@ -54,9 +54,21 @@ def exact_estimates(scenario):
     return dataclasses.replace(sc, surface=surface, robot=robot, controller=controller)
 
 
-def run(scenario: str, solver: str, duration: float | None, exact: bool = False) -> dict:
-    sim = Simulation(exact_estimates(scenario) if exact else scenario, solver, duration=duration)
-    row = {"scenario": scenario, "estimates": "exact" if exact else "scenario"}
+def with_friction(sc, mu: float):
+    """The scenario with the tool–surface friction coefficient μ."""
+    import dataclasses
+
+    return dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, friction=mu))
+
+
+def run(scenario: str, solver: str, duration: float | None, exact: bool = False,
+        friction: float | None = None) -> dict:
+    sc = exact_estimates(scenario) if exact else load_scenario(scenario)
+    if friction is not None:
+        sc = with_friction(sc, friction)
+    sim = Simulation(sc, solver, duration=duration)
+    row = {"scenario": scenario, "estimates": "exact" if exact else "scenario",
+           "friction": sc.plant.friction}
     row.update(measure(sim.scenario, sim.controller, sim.plant,
                        lambda obs: sim.run(observer=obs), solver))
     return row
@@ -94,6 +106,7 @@ def measure(sc, controller, plant, run_loop, solver: str) -> dict:
     late = t >= 0.1
     gap = np.abs(dq[1:] - cmd[:-1])
     track = _max(gap[late[1:]])
+    track_02 = _max(gap[t[1:] >= 0.2])
     track_05 = _max(gap[t[1:] >= 0.5])
     held = t >= (t[touch[0]] + 0.05 if touch.size else np.inf)
     lost = int(np.sum(f_true[held] <= 0.0))
@@ -108,6 +121,7 @@ def measure(sc, controller, plant, run_loop, solver: str) -> dict:
         "impact_peak_n": impact,
         "contact_lost_samples": lost,
         "qdot_track_err_max": track,
+        "qdot_track_err_after_0.2s": track_02,
         "qdot_track_err_after_0.5s": track_05,
         "qdot_over_limit_5ms": _max(ratio[early]),
         "qdot_excess_after_0.1s": _max(vel_exc[late]),
@@ -127,12 +141,13 @@ def main() -> None:
     ap.add_argument("--solvers", nargs="+",
                     default=["reference", "proxqp", "osqp", "clarabel", "rnn", "pjmi"])
     ap.add_argument("--exact", action="store_true", help="estimates at the truth, adaptation off")
+    ap.add_argument("--friction", type=float, default=None, help="override the scenario's μ")
     ap.add_argument("--out", type=pathlib.Path, default=None, help="also write the rows to CSV")
     a = ap.parse_args()
     rows = []
     for scenario in a.scenarios:
         for solver in a.solvers:
-            row = run(scenario, solver, a.duration, a.exact)
+            row = run(scenario, solver, a.duration, a.exact, a.friction)
             rows.append(row)
             print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in row.items()), flush=True)
