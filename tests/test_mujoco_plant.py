@@ -368,10 +368,14 @@ def test_unstable_physics_is_a_failed_step():
     assert plant._badqacc.number == 0
 
 
-def test_pjmi_runaway_on_the_physics_plant_is_recorded():
+def test_pjmi_runaway_on_the_physics_plant_is_recorded(capfd, caplog):
     """pjmi's command is unbounded; on the physics arm it grows until MuJoCo's acceleration is
-    non-finite: the run stops there, flagged diverged, instead of continuing from MuJoCo's reset."""
-    df = Simulation("circle-mujoco", "pjmi", duration=0.3).run()
+    non-finite: the run stops there, flagged diverged, instead of continuing from MuJoCo's reset.
+    MuJoCo's warning goes to the plant's logger, not to stderr."""
+    with caplog.at_level("INFO", logger="forceqp.loop.mujoco_plant"):
+        df = Simulation("circle-mujoco", "pjmi", duration=0.3).run()
+    assert "QACC" not in capfd.readouterr().err
+    assert any("QACC" in r.getMessage() for r in caplog.records)
     assert df.attrs["diverged"] is True
     assert 10 < len(df) < 300
     assert np.isfinite(df[["theta_1", "theta_7", "x", "z"]].to_numpy()).all()

@@ -59,6 +59,7 @@ contact is MuJoCo's soft contact (a much stiffer spring-damper in series with th
 
 from __future__ import annotations
 
+import logging
 import math
 
 import mujoco
@@ -74,6 +75,21 @@ from .plant import Plant, Sensed
 RUNAWAY_RAD = 1.0e3
 #: Slip speed (m/s) below which the Coulomb friction turns viscous (the smallest v_reg).
 V_SLIP = 1.0e-3
+
+#: MuJoCo's warnings (e.g. "Nan, Inf or huge value in QACC") go to this logger at INFO instead
+#: of MuJoCo's own print to stderr; the plant reports the failed step itself.
+log = logging.getLogger(__name__)
+
+
+def _log_mujoco_warning(message: str) -> None:
+    log.info("MuJoCo: %s", message.strip())
+
+
+def _route_mujoco_warnings() -> None:
+    """Install :func:`_log_mujoco_warning` as MuJoCo's (process-wide) warning handler unless
+    the process has one of its own."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 
 @njit(cache=True)
@@ -176,6 +192,7 @@ class MujocoPlant(Plant):
         self.n = model.nv
         self.geometry = geometry
         self.sensor = sensor
+        _route_mujoco_warnings()
         self.m = mm.build_mujoco_model(model, geometry)
         self.d = mujoco.MjData(self.m)
         m, n = self.m, self.n
