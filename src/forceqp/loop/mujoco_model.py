@@ -192,7 +192,6 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
     opt = spec.option
     opt.timestep = float(geo.timestep)
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     opt.gravity = [0.0, 0.0, -9.81] if geo.gravity else [0.0, 0.0, 0.0]
 
     bodies = _arm_spec(spec, model)
