@@ -165,6 +165,17 @@ def test_under_physics_is_recomputed_on_the_mujoco_runs_only():
     assert f"| {circle} | §3.4.3 (2) | supported | not supported |" in table
 
 
+def test_a_diverged_run_does_not_count_as_settled_estimates():
+    """A run that stopped early (the physics diverged) has a flat, short tail: not "converged"."""
+    rows, cells = matrix(good=True)
+    says = "The estimates K̂p, K̂d, â converge"
+    assert {c.says: f.verdict for c, f in claims.evaluate(rows, cells)}[says] == claims.SUPPORTED
+    cells[("circle", "pjmi")]["diverged"] = True
+    finding = {c.says: f for c, f in claims.evaluate(rows, cells)}[says]
+    assert finding.verdict == claims.PARTLY
+    assert "`pjmi` on `circle`" in finding.numbers and "diverged" in finding.numbers
+
+
 def test_other_laws_are_not_the_chapters_claims():
     rows, cells = matrix(good=True)
     bad_rows, bad_cells = matrix(good=False)

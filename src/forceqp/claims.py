@@ -230,7 +230,9 @@ def _estimates(c: Claim, ev: Evidence) -> Finding:
         est, info = m["stats"]["estimates"], m["scenario_info"]
         kp, kd = est["kp_hat"], est["kd_hat"]
         a_rng = max((_f(v["tail_range"]) for k, v in est.items() if k.startswith("a_hat_")), default=math.nan)
-        ok = (_f(kp["tail_range"]) <= th["k_rel"] * abs(_f(kp["final"]))
+        diverged = bool(m.get("diverged") or m["stats"].get("diverged"))
+        ok = (not diverged  # a run that stopped early has no settled tail to judge
+              and _f(kp["tail_range"]) <= th["k_rel"] * abs(_f(kp["final"]))
               and _f(kd["tail_range"]) <= th["k_rel"] * abs(_f(kd["final"])) and a_rng <= th["a_m"])
         oks.append(ok)
         r = ev.row(s, lab)
@@ -238,7 +240,7 @@ def _estimates(c: Claim, ev: Evidence) -> Finding:
                      f"{_g(info['stiffness'], 4)}, range {_g(kp['tail_range'], 2)}), K̂d {_g(kd['initial'])} → "
                      f"{_g(kd['final'])} (true {_g(info['damping'])}, range {_g(kd['tail_range'], 2)}), "
                      f"â range {_g(a_rng, 2)} m, ‖â − a‖∞ {_g(r['lengths_err_final_m'] if r else math.nan, 2)} m"
-                     f" — {'converged' if ok else 'still moving'}")
+                     f" — {'converged' if ok else 'diverged' if diverged else 'still moving'}")
     return Finding(_share(oks), f"{sum(oks)} of {len(oks)} adaptive runs settle: " + "; ".join(parts))
 
 
