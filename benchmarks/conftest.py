@@ -303,6 +303,18 @@ def summary_lines(results: list[dict]) -> list[str]:
                  r["step_us_med"], r["wall_per_step"], r["steps"]] for r in step]
         out += _table(["backend", "period med", "period p99", "loop med", "loop p99", "solve med",
                        "trace step_us med", "wall/step", "steps"], rows)
+    phys = [r for r in results if r["group"] == "physics"]
+    if phys:
+        out.append("")
+        out.append("Physics step (circle-mujoco, MuJoCo plant): 'period' = median/p99 µs between "
+                   "consecutive steps (sense → control → trace row → plant.step, the issue-12 "
+                   "'control step + physics'); 'physics' = the plant.step call (two MuJoCo steps); "
+                   "'control' = period − physics.")
+        out.append("")
+        rows = [[r["solver"], r["period_med"], r["period_p99"], r["physics_med"], r["physics_p99"],
+                 r["control_med"], r["steps"]] for r in phys]
+        out += _table(["backend", "period med", "period p99", "physics med", "physics p99",
+                       "control med", "steps"], rows)
     epi = [r for r in results if r["group"] == "episode"]
     if epi:
         out.append("")
