@@ -26,11 +26,12 @@ K, D = 5000.0, 20.0
 DT = 0.001
 
 
-def make_plant(friction=0.3, plane_z=PLANE_Z, sensor=None, gravity=True, **faults) -> MujocoPlant:
+def make_plant(friction=0.3, plane_z=PLANE_Z, sensor=None, gravity=True, timestep=0.0005,
+               **faults) -> MujocoPlant:
     model = iiwa_dh_dynamic_model(LENGTHS)
     kp, kv = mm.critically_damped_gains(model, THETA0, 400.0)
     geo = mm.PlantGeometry(model.getFrameId("tool"), np.array([0.0, 0.0, plane_z]),
-                           np.array([0.0, 0.0, 1.0]), K, D, friction, 0.005, 0.05, 0.0005, gravity,
+                           np.array([0.0, 0.0, 1.0]), K, D, friction, 0.005, 0.05, timestep, gravity,
                            THETA0, kp, kv)
     return MujocoPlant(model, geo, sensor or ForceSensor(), **faults)
 
@@ -379,3 +380,22 @@ def test_pjmi_runaway_on_the_physics_plant_is_recorded(capfd, caplog):
     assert df.attrs["diverged"] is True
     assert 10 < len(df) < 300
     assert np.isfinite(df[["theta_1", "theta_7", "x", "z"]].to_numpy()).all()
+
+
+def test_no_friction_once_the_contact_is_gone():
+    """The surface drops away (contact-loss fault) while the tool slides: from the first physics
+    step without a contact on, the plant applies no friction (the last step's F_n > 0 does not
+    carry a friction force across the separation). One physics step per period, so the step
+    right after the separation is the one the readings see."""
+    plant = make_plant(friction=0.3, timestep=DT, contact_loss_time=0.7, contact_loss_distance=0.05)
+    fault_at, checked = None, 0
+    for s in slide(plant, 0.05, steps=300, skip=0):
+        if fault_at is None and s.t >= 0.7 - 1e-9:
+            fault_at = s.t  # the fault acts at this reading
+            assert plant.contact_friction_force() > 5.0  # sliding until now
+        elif fault_at is not None and s.t > fault_at + 0.5 * DT:
+            assert plant.d.ncon == 0
+            assert plant.contact_friction_force() == 0.0
+            assert np.all(plant.d.xfrc_applied == 0.0)
+            checked += 1
+    assert checked > 50

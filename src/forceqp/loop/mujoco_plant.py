@@ -4,9 +4,9 @@ The world is generated from the robot's Pinocchio model (:mod:`forceqp.loop.mujo
 arm's rigid-body dynamics, a position servo per joint, a tool sphere in frictional contact with
 a sprung surface, and a 6-axis force/torque sensor at the tool.
 
-Friction (Coulomb's law, applied by the plant on the tool at each physics step): with F_n the
-contact's normal force of the previous step and v_t the tool point's velocity in the surface
-plane (the surface moves along n only),
+Friction (Coulomb's law, applied by the plant on the tool at each physics step that starts in
+contact): with F_n the contact's normal force of the previous step and v_t the tool point's
+velocity in the surface plane (the surface moves along n only),
 
     F_t = −μ F_n v_t / max(|v_t|, v_reg),     v_reg = max(V_SLIP, μ F_n h / (2 m_t)),
 
@@ -287,7 +287,7 @@ class MujocoPlant(Plant):
             # mj_step2 adds the actuation/acceleration stages with this ctrl and integrates,
             # mj_step1 prepares the next state (same result as mj_step, without recomputing)
             _ramp(qcmd, ff, inc, ctrl)
-            if friction and self._f_step > 0.0:
+            if friction and self._f_step > 0.0 and d.ncon:  # in contact now, pressed last step
                 mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
                 self._f_tangential = _coulomb(self._jacp, d.qvel, self.normal, self._mu,
                                               self._f_step, V_SLIP, self._h_over_2m, self._xpos,
