@@ -63,15 +63,42 @@ def shipped(name: str):
     return make
 
 
+def ur5e_continuous() -> tuple[pin.Model, int]:
+    """The shipped UR5e with every joint made continuous (a URDF like UR's older ones, or
+    Kinova's): Pinocchio stores such a joint as (cos θ, sin θ), MuJoCo as an unlimited hinge."""
+    import pathlib
+    import tempfile
+
+    from forceqp.robots.registry import ROBOTS as SHIPPED_ROBOTS
+    from forceqp.robots.urdf import TOOL_FRAME, UrdfRobot
+
+    info = SHIPPED_ROBOTS["ur5e"]
+    text = pathlib.Path(info.path).read_text().replace('type="revolute"', 'type="continuous"')
+    path = pathlib.Path(tempfile.mkdtemp()) / "ur5e_continuous.urdf"
+    path.write_text(text)
+    model = UrdfRobot(str(path), info.end_effector).pinocchio_model()
+    assert model.nq == 2 * model.nv  # every joint continuous
+    return model, model.getFrameId(TOOL_FRAME)
+
+
 ROBOTS = {"panda": panda_arm, "iiwa-dh": iiwa, "shipped-iiwa14": shipped("iiwa14"),
-          "shipped-panda": shipped("panda"), "shipped-ur5e": shipped("ur5e")}
+          "shipped-panda": shipped("panda"), "shipped-ur5e": shipped("ur5e"),
+          "ur5e-continuous": ur5e_continuous}
 
 
 def random_configs(model: pin.Model, count: int, seed: int = 1) -> np.ndarray:
+    """Joint angles/positions θ (nv each, MuJoCo's qpos of the arm) within the model's limits
+    (±2.5 where it has none; a continuous joint: ±π)."""
     rng = np.random.default_rng(seed)
-    lo = np.maximum(model.lowerPositionLimit, -2.5)
-    hi = np.minimum(model.upperPositionLimit, 2.5)
-    return rng.uniform(lo, hi, size=(count, model.nq))
+    lo, hi = np.full(model.nv, -2.5), np.full(model.nv, 2.5)
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq == 2 and jm.nv == 1:
+            lo[jm.idx_v], hi[jm.idx_v] = -np.pi, np.pi
+        else:
+            lo[jm.idx_v] = max(model.lowerPositionLimit[jm.idx_q], -2.5)
+            hi[jm.idx_v] = min(model.upperPositionLimit[jm.idx_q], 2.5)
+    return rng.uniform(lo, hi, size=(count, model.nv))
 
 
 @pytest.mark.parametrize("robot", sorted(ROBOTS))
@@ -83,10 +110,10 @@ def test_forward_kinematics_equals_pinocchio(robot):
     data = model.createData()
     site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, mm.TOOL_SITE)
     worst = 0.0
-    for q in random_configs(model, 10):
-        d.qpos[: model.nq] = q
+    for theta in random_configs(model, 10):
+        d.qpos[: model.nv] = theta
         mujoco.mj_kinematics(m, d)
-        pin.framesForwardKinematics(model, data, q)
+        pin.framesForwardKinematics(model, data, mm.configuration(model, theta))
         for j in range(1, model.njoints):
             b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"link_{model.names[j]}")
             worst = max(worst, np.abs(d.xpos[b] - data.oMi[j].translation).max(),
@@ -99,15 +126,15 @@ def test_forward_kinematics_equals_pinocchio(robot):
 @pytest.mark.parametrize("robot", sorted(ROBOTS))
 def test_mass_matrix_equals_crba(robot):
     model, tool = ROBOTS[robot]()
-    m = mm.build_mujoco_model(model, geometry(model, tool, pin.neutral(model)))
+    m = mm.build_mujoco_model(model, geometry(model, tool, np.zeros(model.nv)))
     d = mujoco.MjData(m)
     data = model.createData()
     M = np.zeros((m.nv, m.nv))
-    for q in random_configs(model, 10, seed=2):
-        d.qpos[: model.nq] = q
+    for theta in random_configs(model, 10, seed=2):
+        d.qpos[: model.nv] = theta
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, M)
-        Mp = pin.crba(model, data, q)
+        Mp = pin.crba(model, data, mm.configuration(model, theta))
         Mp = np.triu(Mp) + np.triu(Mp, 1).T
         rel = np.abs(M[: model.nv, : model.nv] - Mp).max() / np.abs(Mp).max()
         assert rel <= 1e-6, rel

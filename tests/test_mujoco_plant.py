@@ -399,3 +399,42 @@ def test_no_friction_once_the_contact_is_gone():
             assert np.all(plant.d.xfrc_applied == 0.0)
             checked += 1
     assert checked > 50
+
+
+def test_continuous_joints_on_the_physics_plant(tmp_path):
+    """A URDF whose joints are all continuous (Pinocchio: cos θ, sin θ; MuJoCo: unlimited hinges)
+    runs the shipped ur5e-circle on the physics plant: the contact is made and held, the tool
+    tracks the circle, and the measured θ matches the Pinocchio model's tool position."""
+    import tomllib
+    from importlib import resources
+
+    from forceqp.robots.registry import ROBOTS as SHIPPED_ROBOTS
+    from forceqp.scenario import scenario_from_dict
+
+    info = SHIPPED_ROBOTS["ur5e"]
+    urdf = tmp_path / "ur5e_continuous.urdf"
+    urdf.write_text(open(info.path).read().replace('type="revolute"', 'type="continuous"'))
+    data = tomllib.loads(resources.files("forceqp.scenarios").joinpath("ur5e-circle.toml").read_text())
+    data["robot"].update(model="urdf", urdf=str(urdf), end_effector=info.end_effector)
+    data.update(name="ur5e-continuous-mujoco", duration=1.5)
+    data["plant"] = {"type": "mujoco"}
+    sim = Simulation(scenario_from_dict(data), "reference")
+    assert sim.controller.n == 6 and sim.plant.n == 6
+    df = sim.run()
+    assert not df.attrs["diverged"]
+    t = df["t"].to_numpy()
+    f = df["force_true_n"].to_numpy()
+    assert (f[t >= 0.1] > 0.0).all()
+    late = t >= 1.0
+    e = df[["x", "y"]].to_numpy() - df[["x_d", "y_d"]].to_numpy()
+    assert np.sqrt(np.mean(np.sum(e[late] ** 2, axis=1))) <= 0.5e-3
+    # the plant's tool point (MuJoCo's site) is the Pinocchio model's at the measured θ
+    from forceqp.loop.mujoco_plant import dynamic_model
+    from forceqp.robots.urdf import TOOL_FRAME
+
+    pm, tool = dynamic_model(sim.scenario)
+    pd_ = pm.createData()
+    theta = df[[f"theta_{i}" for i in range(1, 7)]].to_numpy()[-1]
+    pin.framesForwardKinematics(pm, pd_, mm.configuration(pm, theta))
+    assert tool == pm.getFrameId(TOOL_FRAME)
+    np.testing.assert_allclose(df[["x", "y", "z"]].to_numpy()[-1], pd_.oMf[tool].translation, atol=1e-9)

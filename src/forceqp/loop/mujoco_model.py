@@ -208,7 +208,7 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
     tool.add_site(name=TOOL_SITE, pos=[0.0, 0.0, 0.0], size=[0.002, 0.0, 0.0])
     n = np.asarray(geo.plane_normal, float)
     data = model.createData()
-    pin.framesForwardKinematics(model, data, np.asarray(geo.theta0, float))
+    pin.framesForwardKinematics(model, data, configuration(model, geo.theta0))
     R_tool0 = data.oMf[geo.tool_frame].rotation
     r = float(geo.tool_radius)
     tool.add_geom(name=TOOL_GEOM, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0.0, 0.0],
@@ -267,11 +267,26 @@ def build_mujoco_model(model: pin.Model, geo: PlantGeometry) -> mujoco.MjModel:
         raise MujocoModelError(f"MuJoCo could not compile the generated model: {exc}") from None
 
 
+def configuration(model: pin.Model, theta: np.ndarray) -> np.ndarray:
+    """Pinocchio's q (size nq) for joint angles/positions θ (size nv, MuJoCo's qpos of the arm):
+    a continuous joint's q is (cos θ, sin θ), every other joint's q is θ."""
+    theta = np.asarray(theta, float)
+    q = np.zeros(model.nq)
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        iq, iv = jm.idx_q, jm.idx_v
+        if jm.nq == 2 and jm.nv == 1:  # RUBX/RUBY/RUBZ: unbounded revolute
+            q[iq], q[iq + 1] = np.cos(theta[iv]), np.sin(theta[iv])
+        else:
+            q[iq:iq + jm.nq] = theta[iv:iv + jm.nv]
+    return q
+
+
 def critically_damped_gains(model: pin.Model, theta0: np.ndarray, bandwidth: float
                             ) -> tuple[np.ndarray, np.ndarray]:
     """Servo gains k_p,i = M_ii(θ0) ω_n², k_v,i = 2 M_ii(θ0) ω_n (each joint alone a critically
-    damped second-order system of natural frequency ω_n = ``bandwidth``)."""
+    damped second-order system of natural frequency ω_n = ``bandwidth``); θ0 has nv entries."""
     data = model.createData()
-    M = pin.crba(model, data, np.asarray(theta0, float))
+    M = pin.crba(model, data, configuration(model, theta0))
     m = np.diag(M).copy()
     return m * bandwidth**2, 2.0 * m * bandwidth

@@ -400,9 +400,6 @@ def dynamic_model(scenario) -> tuple[pin.Model, int]:
         model = robot.pinocchio_model(true_params(scenario))
     except ValueError as exc:
         raise ScenarioError(scenario.source, "robot", str(exc)) from None
-    if model.nq != model.nv:
-        raise ScenarioError(scenario.source, "robot", "the physics plant supports revolute and "
-                            "prismatic joints only (a continuous joint has no MuJoCo model here)")
     return model, model.getFrameId(TOOL_FRAME)
 
 
