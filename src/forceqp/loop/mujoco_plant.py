@@ -33,13 +33,13 @@ forces are those that acted over the last physics step [t_k − h, t_k): MuJoCo 
 constraint forces and the acceleration-stage sensors at the start of each step, with that step's
 set-point, and keeps them constant over it. They are latched right after the period's last
 ``mj_step2``; recomputing them at t_k would pair the new state with the old set-point (a force
-that never acts). The force reading is the sensor's force
-along the surface normal n: MuJoCo's force sensor on the tool site gives the interaction force
-between the tool body and its parent link in the site frame, f_s, which for a massless tool
-pressed by the surface with force F n is f_s = −F R_siteᵀ n (``tests/test_mujoco_plant.py``
-checks the sign), so
+that never acts). The force reading is the sensor's force along the surface normal n: MuJoCo's
+force sensor on the tool site gives the interaction force between the tool body and its parent
+link in the site frame, f_s, which for a massless tool pressed by the surface with force F n
+(and rubbed by the tangential friction F_t) is f_s = −R_siteᵀ (F n + F_t)
+(``tests/test_mujoco_plant.py`` checks the sign), so
 
-    F_meas = −n · (R_site f_s)        (the tool is massless: the sensor reads the contact alone),
+    F_meas = −n · (R_site f_s)        (the tool is massless and F_t ⊥ n: the contact's F),
 then the sensor faults (:class:`~forceqp.contact.ForceSensor`: noise, bias, dropout).
 ``force_true`` is the normal component of the tool–surface contact force (``mj_contactForce``)
 over the same step.
@@ -53,8 +53,9 @@ What it does not model: actuator torque limits, motor dynamics and rotor inertia
 robot model carries armature), joint friction (unless the model has it), encoder quantisation,
 sensor filtering and communication delay; hard joint stops where the robot model has no
 position limits (the chapter's D-H arm); collisions between links; a surface with lateral or
-rotational compliance (the surface is one sprung plate moving along n); the tool's mass. The
-contact is MuJoCo's soft contact (a much stiffer spring-damper in series with the surface's).
+rotational compliance (the surface is one sprung plate moving along n); the tool's mass;
+stiction (below v_reg the friction is viscous). The contact is MuJoCo's soft contact (a much
+stiffer spring-damper in series with the surface's).
 """
 
 from __future__ import annotations
