@@ -120,12 +120,13 @@ def _coulomb(jacp, qvel, n, mu, fn, v_floor, h_over_2m, point, com, xfrc):
 
 
 @njit(cache=True)
-def _normal_force(R, f, n):
-    """n · (R f) for a 3×3 R and 3-vectors f, n."""
+def _sensor_reading(R, f, n, world):
+    """world = R f (the sensor's force in the world frame); return −n · world."""
     out = 0.0
     for r in range(3):
-        out += n[r] * (R[r, 0] * f[0] + R[r, 1] * f[1] + R[r, 2] * f[2])
-    return out
+        world[r] = R[r, 0] * f[0] + R[r, 1] * f[1] + R[r, 2] * f[2]
+        out += n[r] * world[r]
+    return -out
 
 
 @njit(cache=True)
@@ -202,7 +203,7 @@ class MujocoPlant(Plant):
         tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, mm.TOOL_BODY)
         self._xfrc = self.d.xfrc_applied[tool]
         self._tool_com = self.d.xipos[tool]
-        self.friction = self._mu = float(geometry.friction)  # μ of the Coulomb friction
+        self.friction = float(geometry.friction)  # μ of the Coulomb friction
         sens = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, mm.FT_FORCE)
         self._f_adr = int(m.sensor_adr[sens])
         sj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, mm.SURFACE_JOINT)
@@ -220,10 +221,12 @@ class MujocoPlant(Plant):
         self._inc = np.zeros(n)
         self._jacp = np.zeros((3, m.nv))
         self._cf = np.zeros(6)
-        # forces of the last physics step (latched after its mj_step2, see the module docstring)
+        # forces of the latest physics step (after its mj_step2, see the module docstring):
+        # the contact's normal force (also the next step's friction F_n), the friction applied,
+        # the sensor's normal reading and its world-frame force
         self._f_normal = self._f_tangential = self._f_sensor_n = 0.0
         self._f_sensor_world = np.zeros(3)
-        self._f_step = 0.0  # contact normal force of the latest physics step (friction's F_n)
+        self._jac_current = False  # _jacp is the site Jacobian at the current state (sense)
         self._h_over_2m = 0.0  # h / (2 m_t), set at reset
         self._qpos = self.d.qpos[:n]
         self._qvel = self.d.qvel[:n]
@@ -253,14 +256,15 @@ class MujocoPlant(Plant):
         self.sensor.reset()
         mujoco.mj_forward(m, d)  # all stages at the initial state (step() expects mj_step1's)
         self._h_over_2m = 0.5 * self.h / self._tangential_mass()
-        self._latch_forces()
-        self._f_step = self._f_normal
+        self._f_normal = self._contact_force()
+        self._latch_sensor()
 
     def _tangential_mass(self) -> float:
         """m_t: the smallest effective mass of the arm at the tool point in the surface plane,
         1 / λ_max(P J M⁻¹ Jᵀ P) with P = I − n nᵀ, at the current state (kg)."""
         m, d = self.m, self.d
         mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
+        self._jac_current = True
         minv_jt = np.zeros((3, m.nv))
         mujoco.mj_solveM(m, d, minv_jt, self._jacp)
         P = np.eye(3) - np.outer(self.normal, self.normal)
@@ -282,27 +286,27 @@ class MujocoPlant(Plant):
             return False
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         last = self._nsub - 1
-        xfrc, friction = self._xfrc, self._mu > 0.0
+        xfrc, mu = self._xfrc, self.friction
         for j in range(self._nsub):
             # the data holds the position and velocity stages at the current state (mj_step1):
             # mj_step2 adds the actuation/acceleration stages with this ctrl and integrates,
             # mj_step1 prepares the next state (same result as mj_step, without recomputing)
             _ramp(qcmd, ff, inc, ctrl)
-            if friction and self._f_step > 0.0 and d.ncon:  # in contact now, pressed last step
-                mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
-                self._f_tangential = _coulomb(self._jacp, d.qvel, self.normal, self._mu,
-                                              self._f_step, V_SLIP, self._h_over_2m, self._xpos,
-                                              self._tool_com, xfrc)
+            if mu > 0.0 and self._f_normal > 0.0 and d.ncon:  # in contact now, pressed last step
+                if not self._jac_current:  # sense() left the Jacobian of this very state
+                    mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
+                self._f_tangential = _coulomb(self._jacp, d.qvel, self.normal, mu,
+                                              self._f_normal, V_SLIP, self._h_over_2m,
+                                              self._xpos, self._tool_com, xfrc)
             elif self._f_tangential:
                 xfrc[:] = 0.0
                 self._f_tangential = 0.0
             step2(m, d)
+            self._f_normal = self._contact_force()  # before mj_step1 replaces the constraints
             if j == last:
-                self._latch_forces()  # this step's forces, before mj_step1 replaces them
-                self._f_step = self._f_normal
-            else:
-                self._f_step = self.contact_force_now()
+                self._latch_sensor()
             step1(m, d)
+            self._jac_current = False
         self._k += 1
         if self._badqacc.number > 0:  # MuJoCo reset the state after a non-finite acceleration
             return False
@@ -328,16 +332,18 @@ class MujocoPlant(Plant):
         s.t = t
         if not (self._loss_done and self._jump_done) and self._apply_faults(t):
             mujoco.mj_forward(m, d)  # the state or a spring changed: all stages again
-            self._latch_forces()     # the forces of the moved world
+            self._f_normal = self._contact_force()  # the forces of the moved world
+            self._latch_sensor()
         # positions and velocities are current (mj_step1): kinematics, Jacobian, encoders
         mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
+        self._jac_current = True
         _gather(self._qpos, self._qvel, self._xpos, self._xmat, self._jacp,
                 s.theta, s.dtheta, s.x, s.R, s.xdot)
         s.force_true = self._f_normal
         s.force = self.sensor.measure(self._f_sensor_n, t)
         return s
 
-    def contact_force_now(self) -> float:
+    def _contact_force(self) -> float:
         """The contact normal force of the acceleration stage just computed (N)."""
         fn = 0.0
         for i in range(self.d.ncon):
@@ -345,12 +351,10 @@ class MujocoPlant(Plant):
             fn += self._cf[0]
         return fn
 
-    def _latch_forces(self) -> None:
-        """Store the contact and sensor forces of the acceleration stage just computed (the
-        friction magnitude is the one applied in that step)."""
-        self._f_normal = self.contact_force_now()
-        self._f_sensor_n = -_normal_force(self._xmat, self._sdata, self.normal)
-        np.dot(self._xmat, self._sdata, out=self._f_sensor_world)
+    def _latch_sensor(self) -> None:
+        """Store the F/T sensor's reading of the acceleration stage just computed."""
+        self._f_sensor_n = _sensor_reading(self._xmat, self._sdata, self.normal,
+                                           self._f_sensor_world)
 
     # -- readings (also for tests): the forces of the last physics step ----------------
     def contact_normal_force(self) -> float:
