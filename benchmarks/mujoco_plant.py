@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import pathlib
 import time
 
@@ -44,8 +45,6 @@ def _rms(a) -> float:
 
 def exact_estimates(scenario):
     """The scenario with its estimates at the truth and the adaptation off."""
-    import dataclasses
-
     sc = load_scenario(scenario)
     surface = dataclasses.replace(sc.surface, stiffness_estimate=sc.surface.stiffness,
                                   damping_estimate=sc.surface.damping)
@@ -56,8 +55,6 @@ def exact_estimates(scenario):
 
 def with_friction(sc, mu: float):
     """The scenario with the tool–surface friction coefficient μ."""
-    import dataclasses
-
     return dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, friction=mu))
 
 

@@ -63,20 +63,27 @@ def shipped(name: str):
     return make
 
 
-def ur5e_continuous() -> tuple[pin.Model, int]:
+def continuous_ur5e_urdf(directory) -> tuple[str, str]:
     """The shipped UR5e with every joint made continuous (a URDF like UR's older ones, or
-    Kinova's): Pinocchio stores such a joint as (cos θ, sin θ), MuJoCo as an unlimited hinge."""
+    Kinova's), written into ``directory``; returns (path, end-effector frame)."""
     import pathlib
-    import tempfile
 
     from forceqp.robots.registry import ROBOTS as SHIPPED_ROBOTS
-    from forceqp.robots.urdf import TOOL_FRAME, UrdfRobot
 
     info = SHIPPED_ROBOTS["ur5e"]
-    text = pathlib.Path(info.path).read_text().replace('type="revolute"', 'type="continuous"')
-    path = pathlib.Path(tempfile.mkdtemp()) / "ur5e_continuous.urdf"
-    path.write_text(text)
-    model = UrdfRobot(str(path), info.end_effector).pinocchio_model()
+    path = pathlib.Path(directory) / "ur5e_continuous.urdf"
+    path.write_text(pathlib.Path(info.path).read_text().replace('type="revolute"', 'type="continuous"'))
+    return str(path), info.end_effector
+
+
+def ur5e_continuous() -> tuple[pin.Model, int]:
+    """The all-continuous UR5e: Pinocchio stores each joint as (cos θ, sin θ), MuJoCo as an
+    unlimited hinge."""
+    import tempfile
+
+    from forceqp.robots.urdf import TOOL_FRAME, UrdfRobot
+
+    model = UrdfRobot(*continuous_ur5e_urdf(tempfile.mkdtemp())).pinocchio_model()
     assert model.nq == 2 * model.nv  # every joint continuous
     return model, model.getFrameId(TOOL_FRAME)
 

@@ -408,14 +408,13 @@ def test_continuous_joints_on_the_physics_plant(tmp_path):
     import tomllib
     from importlib import resources
 
-    from forceqp.robots.registry import ROBOTS as SHIPPED_ROBOTS
+    from test_mujoco_model import continuous_ur5e_urdf
+
     from forceqp.scenario import scenario_from_dict
 
-    info = SHIPPED_ROBOTS["ur5e"]
-    urdf = tmp_path / "ur5e_continuous.urdf"
-    urdf.write_text(open(info.path).read().replace('type="revolute"', 'type="continuous"'))
+    urdf, end_effector = continuous_ur5e_urdf(tmp_path)
     data = tomllib.loads(resources.files("forceqp.scenarios").joinpath("ur5e-circle.toml").read_text())
-    data["robot"].update(model="urdf", urdf=str(urdf), end_effector=info.end_effector)
+    data["robot"].update(model="urdf", urdf=urdf, end_effector=end_effector)
     data.update(name="ur5e-continuous-mujoco", duration=1.5)
     data["plant"] = {"type": "mujoco"}
     sim = Simulation(scenario_from_dict(data), "reference")
