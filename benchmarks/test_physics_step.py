@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 
-
 from forceqp.loop import Simulation
 
 SCENARIO = "circle-mujoco"
@@ -67,5 +66,3 @@ def test_physics_step(benchmark, bench_cfg, record_result):
         if name == names[0]:
             benchmark.extra_info.update(stats)
         record_result("physics", solver=name, **stats)
-
-
