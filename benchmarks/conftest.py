@@ -159,7 +159,7 @@ def ensure_sequence(name: str) -> Path:
     """
     path = sequence_path(name)
     if not path.is_file():
-        from forceqp.export import export_problems
+        from forceqp.bench.export import export_problems
 
         export_problems(name, duration=SEQUENCE_SECONDS, out=path)
     return path

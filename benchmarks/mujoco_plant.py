@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 from forceqp.loop.simulator import Simulation
-from forceqp.metrics import steady_state_mask, tangential_error
+from forceqp.bench.metrics import steady_state_mask, tangential_error
 from forceqp.scenario import load_scenario
 
 

@@ -1,6 +1,6 @@
 """The fuzz of every QP-solver backend at scale: ≥ 10 000 step problems in full mode.
 
-Same generator and oracle as tests/test_fuzz.py (:mod:`forceqp.fuzz`): the seven families
+Same generator and oracle as tests/test_fuzz.py (:mod:`forceqp.bench.fuzz`): the seven families
 (feasible with inactive / active bounds, infeasible, near-singular θ, degenerate boxes, scaled
 b, bad input), every QP backend (reference, osqp, proxqp, clarabel, qpsolvers:<each
 installed>, rnn-converged), both profiles, fresh (a new backend per problem) and warm (one
@@ -26,7 +26,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from forceqp import fuzz
+from forceqp.bench import fuzz
 from forceqp.solvers import CHECK_TOL
 
 SEED = 10

@@ -1,7 +1,7 @@
 """Solver-only benchmark: the recorded closed-loop QP sequences replayed through every backend.
 
 Each scenario's sequence (``benchmarks/data/<scenario>.npz``, recorded once with ``reference``
-in the loop, format in :mod:`forceqp.export`) is written step by step into ONE
+in the loop, format in :mod:`forceqp.bench.export`) is written step by step into ONE
 ``StepProblemBuffer`` problem — the object the loop hands to backends, updated in place — and
 solved by a fresh backend (``reset()`` at the start of each round, warm start from step to step
 as in the loop). Every backend therefore solves exactly the same problems (3.10) in the same
@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 from forceqp import solvers
-from forceqp.problem import StepProblemBuffer
+from forceqp.control.problem import StepProblemBuffer
 from forceqp.scenario import load_scenario
 from forceqp.solvers.base import StepSolution, Status
 

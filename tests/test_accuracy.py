@@ -13,7 +13,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from forceqp.accuracy import AccuracyObserver
+from forceqp.bench.accuracy import AccuracyObserver
 from forceqp.scenario import load_scenario
 from forceqp.loop import Simulation
 

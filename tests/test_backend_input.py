@@ -20,9 +20,9 @@ import qpsolvers
 
 from forceqp import solvers
 from forceqp.errors import SettingError
-from forceqp.problem import step_problem
+from forceqp.control.problem import step_problem
 from forceqp.solvers import Status
-from forceqp.testing import random_feasible_problem
+from forceqp.bench.problems import random_feasible_problem
 
 NATIVE = ["osqp", "proxqp", "clarabel"]
 #: The installed qpsolvers solvers, spelled out (a missing one must fail, not vanish).

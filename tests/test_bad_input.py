@@ -20,14 +20,15 @@ from pathlib import Path
 import pytest
 
 import forceqp
-from forceqp import cli, solvers, sweep
+from forceqp import cli, solvers
+from forceqp.bench import sweep
 from forceqp.errors import (ForceQPError, OutputError, ScenarioError, SettingError,
                             UnknownSolverError)
 from forceqp.scenario import load_scenario, scenario_from_dict
 
 
 def shipped(name: str) -> dict:
-    text = resources.files("forceqp.scenarios").joinpath(f"{name}.toml").read_text("utf-8")
+    text = resources.files("forceqp.scenario.shipped").joinpath(f"{name}.toml").read_text("utf-8")
     return copy.deepcopy(tomllib.loads(text))
 
 

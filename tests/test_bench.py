@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from forceqp import bench, metrics
+from forceqp.bench import matrix as bench, metrics
 from forceqp.cli import main
 
 CONTROL_COLUMNS = ["pos_err_max_m", "settle_time_s", "max_angle_violation_rad", "violation_steps",

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from forceqp.bounds import escape_velocity_bounds
+from forceqp.control.bounds import escape_velocity_bounds
 
 LIM = np.full(7, 2.0)
 

@@ -3,7 +3,7 @@
 Data: /work/shared/cases/step_qp_traps.npz (README there), copied to
 tests/data/step_qp_traps.npz; P = 2I, q = 0. The oracle is independent of forceqp's solvers:
 r* = min over the box of ‖A x − b‖∞ by an LP (scipy HiGHS) and x* from DAQP and Clarabel
-called directly (forceqp.fuzz.oracle, which keeps x* only when the two agree).
+called directly (forceqp.bench.fuzz.oracle, which keeps x* only when the two agree).
 
 What each test records (today's behaviour, asserted, so a change shows up here):
 - F1_132 (feasible, deep inside its box): OSQP ``high`` says PRIMAL_INFEASIBLE; the backend no
@@ -27,8 +27,9 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from forceqp import fuzz, solvers
-from forceqp.problem import step_problem
+from forceqp import solvers
+from forceqp.bench import fuzz
+from forceqp.control.problem import step_problem
 from forceqp.solvers import CHECK_TOL, Status
 
 DATA = Path(__file__).parent / "data" / "step_qp_traps.npz"

@@ -19,8 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from forceqp import testing
-from forceqp.problem import step_problem
+from forceqp.bench import problems as testing
+from forceqp.control.problem import step_problem
 from forceqp.solvers import Status
 from forceqp.solvers.base import CHECK_TOL
 from forceqp.solvers.reference import ReferenceBackend, least_squares_in_box

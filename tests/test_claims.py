@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from forceqp import claims
-from forceqp.report import claim_lines
+from forceqp.bench import claims
+from forceqp.bench.report import claim_lines
 
 SCENARIOS = ("fixed-point-pjmi", "fixed-points", "circle")
 LABELS = ("rnn", "pjmi", "reference")
@@ -147,7 +147,7 @@ def _physics(rows, cells, good: bool):
 
 
 def test_under_physics_is_recomputed_on_the_mujoco_runs_only():
-    from forceqp.report import claim_table
+    from forceqp.bench.report import claim_table
 
     rows, cells = matrix(good=True)
     circle = "On the circle, position and orientation errors converge within 1 s"
@@ -188,7 +188,7 @@ def test_other_laws_are_not_the_chapters_claims():
 
 
 def test_the_laws_section_is_computed_from_rows_and_records():
-    from forceqp.report import law_lines
+    from forceqp.bench.report import law_lines
 
     rows, cells = [], {}
     for law, kp, rmse, t1 in (("chapter", 4600.0, 0.9, float("nan")), ("rls", 5001.0, 0.01, 0.04)):

@@ -12,10 +12,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from forceqp import metrics
+from forceqp.bench import metrics
 from forceqp.cli import main
 from forceqp.scenario import load_scenario, shipped_scenarios
-from forceqp.trace import COLUMNS, columns
+from forceqp.loop.recorder import COLUMNS, columns
 
 #: summary.csv's columns, copied literally from the bench issue (#4, "summary.csv — exact columns"),
 #: not from the code's own constant, with the columns later issues added where they say:

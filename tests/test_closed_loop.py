@@ -90,7 +90,7 @@ def test_force_error_shrinks_over_the_run(full_runs):
 
 
 def test_trace_columns_and_causality(circle_run):
-    from forceqp.trace import COLUMNS
+    from forceqp.loop.recorder import COLUMNS
 
     assert tuple(circle_run.columns) == COLUMNS
     tr = circle_run.iloc[:50]
@@ -108,7 +108,7 @@ def test_tilted_plane_circle():
     import dataclasses
 
     from forceqp.scenario import SurfaceSpec
-    from forceqp.trajectory import CirclePath
+    from forceqp.control.trajectory import CirclePath
 
     base = load_scenario("circle")
     phi = 0.2

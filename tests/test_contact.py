@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from forceqp.contact import ForceSensor, Surface, contact_force
+from forceqp.plants.contact import ForceSensor, Surface, contact_force
 
 
 def surface(point=(0, 0, 0.094), normal=(0, 0, 1.0), kp=5000.0, kd=20.0, **events):

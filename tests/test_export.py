@@ -1,4 +1,4 @@
-"""forceqp.export: the recorded per-step problems (3.10) as an .npz file, and its round trip."""
+"""forceqp.bench.export: the recorded per-step problems (3.10) as an .npz file, and its round trip."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 import qpsolvers
 
 from forceqp.cli import main
-from forceqp.export import ARRAYS, export_problems, load_problems, record_problems
+from forceqp.bench.export import ARRAYS, export_problems, load_problems, record_problems
 from forceqp.solvers.base import Status
 
 DUR = 0.8  # s of circle: the approach (infeasible steps), first contact, tracking

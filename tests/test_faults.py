@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 import forceqp
-from forceqp import metrics
+from forceqp.bench import metrics
 from forceqp.scenario import scenario_from_dict
 from forceqp.solvers.base import CHECK_TOL
 
@@ -38,7 +38,7 @@ TOL = 1e-6
 
 
 def circle_dict(duration: float = 1.0) -> dict:
-    d = tomllib.loads(resources.files("forceqp.scenarios").joinpath("circle.toml").read_text("utf-8"))
+    d = tomllib.loads(resources.files("forceqp.scenario.shipped").joinpath("circle.toml").read_text("utf-8"))
     d["duration"] = duration
     return copy.deepcopy(d)
 

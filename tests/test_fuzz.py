@@ -1,9 +1,9 @@
 """A seeded fuzz of every QP-solver backend on step problems (3.10) built like the loop's.
 
-forceqp.fuzz generates the families (feasible with inactive / active bounds, infeasible,
+forceqp.bench.fuzz generates the families (feasible with inactive / active bounds, infeasible,
 near-singular θ, degenerate boxes, scaled b, bad input) from the iiwa's kinematics, and the
 oracle from scipy's LP (r*, feasibility) and DAQP / Clarabel called directly with a plain-numpy
-KKT check (x*). Every QP backend (forceqp.fuzz.qp_backends: reference, osqp, proxqp, clarabel,
+KKT check (x*). Every QP backend (forceqp.bench.fuzz.qp_backends: reference, osqp, proxqp, clarabel,
 qpsolvers:<each installed>, rnn-converged), both profiles, fresh (a new backend per problem)
 and warm (one backend object over the whole interleaved sequence, bad input included).
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forceqp import fuzz
+from forceqp.bench import fuzz
 from forceqp.solvers import CHECK_TOL
 
 SEED = 20261214

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from forceqp.errors import ScenarioError
+
 from forceqp import adaptation
 from forceqp.adaptation import LawGains
 from forceqp.adaptation.rls import RESET_MIN_N
@@ -50,10 +52,10 @@ def test_with_law_overrides_the_scenario():
 
     sc = load_scenario("circle")
     assert sc.controller.adaptation == "chapter"
-    assert adaptation.with_law(sc, "rls").controller.adaptation == "rls"
-    assert adaptation.with_law(sc, None) is sc
-    with pytest.raises(ValueError):
-        adaptation.with_law(sc, "nope")
+    assert sc.with_law("rls").controller.adaptation == "rls"
+    assert sc.with_law(None) is sc
+    with pytest.raises(ScenarioError, match="controller.adaptation.*chapter, normalized, rls"):
+        sc.with_law("nope")
 
 
 @pytest.mark.parametrize("law", LAWS)

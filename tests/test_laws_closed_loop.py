@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 import forceqp
-from forceqp import metrics
+from forceqp.bench import metrics
 from forceqp.loop import Simulation
 from forceqp.scenario import scenario_from_dict
 
 
 def shipped(name: str) -> dict:
-    text = resources.files("forceqp.scenarios").joinpath(f"{name}.toml").read_text("utf-8")
+    text = resources.files("forceqp.scenario.shipped").joinpath(f"{name}.toml").read_text("utf-8")
     return copy.deepcopy(tomllib.loads(text))
 
 

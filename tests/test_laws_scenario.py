@@ -21,7 +21,7 @@ DEFAULTS = {"adaptation": "chapter", "forgetting_time": 0.5, "rls_p0": [1.0e9, 1
 
 
 def circle() -> dict:
-    text = resources.files("forceqp.scenarios").joinpath("circle.toml").read_text("utf-8")
+    text = resources.files("forceqp.scenario.shipped").joinpath("circle.toml").read_text("utf-8")
     return copy.deepcopy(tomllib.loads(text))
 
 
@@ -76,7 +76,7 @@ def test_point_estimate_is_the_believed_surface_and_the_path_lies_on_it():
     # the controller plans on the belief, the plant uses the truth
     ctl = Controller.from_scenario(sc)
     assert ctl.reference.offset == pytest.approx(0.094)
-    from forceqp.loop.assemble import make_plant
+    from forceqp.scenario.build import make_plant
     assert make_plant(sc).surface.offset == pytest.approx(0.074)
     for bad, words in (([0.0, 0.094], "3 entries"), ([0.0, 0.0, float("nan")], "finite")):
         d["surface"]["point_estimate"] = bad

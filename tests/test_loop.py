@@ -4,7 +4,7 @@ import numpy as np
 
 import forceqp
 from forceqp.loop import Controller, Simulation
-from forceqp.loop.assemble import make_plant
+from forceqp.scenario.build import make_plant
 from forceqp.robots import IiwaKinematics
 from forceqp.scenario import load_scenario
 from forceqp.solvers.base import Backend, StepSolution, Status

@@ -1,4 +1,4 @@
-"""Unit tests of forceqp.metrics (summary definitions) and forceqp.io (CSV, atomic writes) on
+"""Unit tests of forceqp.bench.metrics (summary definitions) and forceqp.bench.io (CSV, atomic writes) on
 synthetic traces with known answers."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from forceqp import io as fio
-from forceqp import metrics
-from forceqp.trace import COLUMNS
+from forceqp.bench import io as fio
+from forceqp.bench import metrics
+from forceqp.loop.recorder import COLUMNS
 
 DT = 0.001
 
@@ -205,7 +205,7 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatc
 
 
 def _arm_trace(n: int, n_params: int, steps: int, seed: int = 3) -> pd.DataFrame:
-    from forceqp.trace import columns
+    from forceqp.loop.recorder import columns
 
     rng = np.random.default_rng(seed)
     df = pd.DataFrame(np.zeros((steps, len(columns(n, n_params)))), columns=list(columns(n, n_params)))
@@ -247,7 +247,7 @@ def test_limit_excursions_cover_every_joint_of_a_six_joint_arm():
 def test_regressor_error_on_a_urdf_arm_matches_finite_differences_of_the_tool_position():
     """‖Y(θ_k, ω_{k−1})(p̂_k − p)‖² against d/dh [x(θ + hω, p̂) − x(θ + hω, p)] (central
     differences of the robot model's position: an oracle that never touches the regressor)."""
-    from forceqp.loop.assemble import params_estimate, robot_model, true_params
+    from forceqp.scenario.build import params_estimate, robot_model, true_params
     from forceqp.scenario import load_scenario
 
     sc = load_scenario("ur5e-circle")

@@ -1,4 +1,4 @@
-"""The MuJoCo model generated from a Pinocchio model (forceqp.loop.mujoco_model) against
+"""The MuJoCo model generated from a Pinocchio model (forceqp.plants.mujoco_model) against
 Pinocchio itself (forward kinematics, CRBA) and, for the iiwa's inertias, against MuJoCo's own
 compilation of the iiwa 14 numbers written as MJCF."""
 
@@ -11,8 +11,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from forceqp.loop import mujoco_model as mm
-from forceqp.loop.iiwa_inertia import IIWA14_CHAIN, check_axes, iiwa_dh_dynamic_model
+from forceqp.plants import mujoco_model as mm
+from forceqp.robots.inertia import IIWA14_CHAIN, check_axes, iiwa_dh_dynamic_model
 from forceqp.robots.iiwa_dh import build_model
 
 LENGTHS = np.array([0.36, 0.42, 0.40, 0.26])

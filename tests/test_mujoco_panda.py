@@ -12,12 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from forceqp.loop.controller import Controller
-from forceqp.loop.mujoco_plant import mujoco_plant_from_scenario
+from forceqp.loop import Controller
+from forceqp.scenario.build import mujoco_plant as mujoco_plant_from_scenario
 from forceqp.loop.simulator import run_steps
 from forceqp.robots.base import JointLimits, RobotModel
 from forceqp.scenario import scenario_from_dict
-from forceqp.trace import TraceBuffer
+from forceqp.loop.recorder import Recorder as TraceBuffer
 from test_mujoco_model import panda_arm
 
 READY = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])

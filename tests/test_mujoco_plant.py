@@ -1,4 +1,4 @@
-"""The physics plant (forceqp.loop.mujoco_plant): the sprung surface, the servo, the sensor, the
+"""The physics plant (forceqp.plants.mujoco): the sprung surface, the servo, the sensor, the
 friction and the faults, each against an independent reading of the MuJoCo state, then the
 closed loop on circle-mujoco."""
 
@@ -12,10 +12,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from forceqp.contact import ForceSensor
-from forceqp.loop import mujoco_model as mm
-from forceqp.loop.iiwa_inertia import iiwa_dh_dynamic_model
-from forceqp.loop.mujoco_plant import MujocoPlant, mujoco_plant_from_scenario
+from forceqp.plants.contact import ForceSensor
+from forceqp.plants import mujoco_model as mm
+from forceqp.robots.inertia import iiwa_dh_dynamic_model
+from forceqp.plants.mujoco import MujocoPlant
+from forceqp.scenario.build import mujoco_plant as mujoco_plant_from_scenario
 from forceqp.loop.simulator import Simulation
 from forceqp.scenario import load_scenario
 
@@ -285,8 +286,8 @@ def test_scenario_builds_the_physics_plant():
     with pytest.raises(ScenarioError, match="timestep"):
         mujoco_plant_from_scenario(sc.with_overrides(dt=0.00075))
     kin = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, type="kinematic"))
-    from forceqp.loop.assemble import make_plant as assemble_plant
-    from forceqp.loop.kinematic import KinematicPlant
+    from forceqp.scenario.build import make_plant as assemble_plant
+    from forceqp.plants.kinematic import KinematicPlant
 
     assert isinstance(assemble_plant(kin), KinematicPlant)
     assert isinstance(assemble_plant(sc), MujocoPlant)
@@ -342,7 +343,7 @@ def test_force_error_with_exact_estimates_is_small():
 
     from forceqp.scenario import scenario_from_dict
 
-    data = tomllib.loads(resources.files("forceqp.scenarios").joinpath("circle-mujoco.toml").read_text())
+    data = tomllib.loads(resources.files("forceqp.scenario.shipped").joinpath("circle-mujoco.toml").read_text())
     data["surface"]["stiffness_estimate"] = data["surface"]["stiffness"]
     data["surface"]["damping_estimate"] = data["surface"]["damping"]
     data["robot"]["lengths_estimate"] = data["robot"]["lengths"]
@@ -373,7 +374,7 @@ def test_pjmi_runaway_on_the_physics_plant_is_recorded(capfd, caplog):
     """pjmi's command is unbounded; on the physics arm it grows until MuJoCo's acceleration is
     non-finite: the run stops there, flagged diverged, instead of continuing from MuJoCo's reset.
     MuJoCo's warning goes to the plant's logger, not to stderr."""
-    with caplog.at_level("INFO", logger="forceqp.loop.mujoco_plant"):
+    with caplog.at_level("INFO", logger="forceqp.plants.mujoco"):
         df = Simulation("circle-mujoco", "pjmi", duration=0.3).run()
     assert "QACC" not in capfd.readouterr().err
     assert any("QACC" in r.getMessage() for r in caplog.records)
@@ -413,7 +414,7 @@ def test_continuous_joints_on_the_physics_plant(tmp_path):
     from forceqp.scenario import scenario_from_dict
 
     urdf, end_effector = continuous_ur5e_urdf(tmp_path)
-    data = tomllib.loads(resources.files("forceqp.scenarios").joinpath("ur5e-circle.toml").read_text())
+    data = tomllib.loads(resources.files("forceqp.scenario.shipped").joinpath("ur5e-circle.toml").read_text())
     data["robot"].update(model="urdf", urdf=urdf, end_effector=end_effector)
     data.update(name="ur5e-continuous-mujoco", duration=1.5)
     data["plant"] = {"type": "mujoco"}
@@ -428,7 +429,7 @@ def test_continuous_joints_on_the_physics_plant(tmp_path):
     e = df[["x", "y"]].to_numpy() - df[["x_d", "y_d"]].to_numpy()
     assert np.sqrt(np.mean(np.sum(e[late] ** 2, axis=1))) <= 0.5e-3
     # the plant's tool point (MuJoCo's site) is the Pinocchio model's at the measured θ
-    from forceqp.loop.mujoco_plant import dynamic_model
+    from forceqp.scenario.build import dynamic_model
     from forceqp.robots.urdf import TOOL_FRAME
 
     pm, tool = dynamic_model(sim.scenario)

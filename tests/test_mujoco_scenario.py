@@ -13,7 +13,7 @@ from forceqp.scenario import PlantSpec, load_scenario, scenario_from_dict
 
 
 def circle(plant=None):
-    data = tomllib.loads(resources.files("forceqp.scenarios").joinpath("circle.toml").read_text())
+    data = tomllib.loads(resources.files("forceqp.scenario.shipped").joinpath("circle.toml").read_text())
     if plant is not None:
         data["plant"] = plant
     return data

@@ -5,9 +5,9 @@ references ẋ̂_r (feasible ones b = Jω₀ with ω₀ in the box, and arbitrar
 Jacobians (the iiwa near its stretched/upright singularities, and synthetic J = U S Vᵀ with
 singular values down to 1e-12), box widths near zero and lb == ub. Properties:
 
-* building the problem never crashes: :func:`forceqp.bounds.escape_velocity_bounds` always
+* building the problem never crashes: :func:`forceqp.control.bounds.escape_velocity_bounds` always
   returns finite lb ≤ ub inside the velocity limits (also for θ beyond a limit), and
-  :func:`forceqp.problem.step_problem` / :class:`~forceqp.problem.StepProblemBuffer` give the
+  :func:`forceqp.control.problem.step_problem` / :class:`~forceqp.control.problem.StepProblemBuffer` give the
   documented arrays (P = 2I, or diag(2I, 2ρI) relaxed; A = J or [J, −I]);
 * every backend of ``forceqp.solvers.available()`` returns a finite x of the right size and a
   :class:`Status`; a status ``optimal`` passes the residual check (‖Ax − b‖∞ and the box
@@ -27,8 +27,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from forceqp import solvers
-from forceqp.bounds import escape_velocity_bounds
-from forceqp.problem import RELAXED_RHO, StepProblemBuffer, step_problem
+from forceqp.control.bounds import escape_velocity_bounds
+from forceqp.control.problem import RELAXED_RHO, StepProblemBuffer, step_problem
 from forceqp.robots import IiwaKinematics
 from forceqp.solvers.base import Status, box_violation, eq_residual
 from forceqp.solvers.check import check_step_problem

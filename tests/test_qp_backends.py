@@ -23,10 +23,10 @@ import pytest
 
 from forceqp import solvers
 from forceqp.errors import SettingError
-from forceqp.problem import StepProblemBuffer, step_problem
+from forceqp.control.problem import StepProblemBuffer, step_problem
 from forceqp.robots import IiwaKinematics
 from forceqp.solvers import CHECK_TOL, Status, box_violation, eq_residual
-from forceqp.testing import (
+from forceqp.bench.problems import (
     TRUE_LENGTHS,
     random_box,
     random_configuration,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from forceqp.loop import Simulation
-from forceqp.loop.recovery import APPROACH, CONTACT, SEARCH, ContactRecovery
+from forceqp.control.recovery import APPROACH, CONTACT, SEARCH, ContactRecovery
 from forceqp.scenario import scenario_from_dict
 
 DT = 1e-3
@@ -69,7 +69,7 @@ def test_penetrating_the_believed_surface_without_force_starts_a_search():
 
 
 def circle(duration: float, **faults) -> dict:
-    text = resources.files("forceqp.scenarios").joinpath("circle.toml").read_text("utf-8")
+    text = resources.files("forceqp.scenario.shipped").joinpath("circle.toml").read_text("utf-8")
     d = copy.deepcopy(tomllib.loads(text))
     d["duration"] = duration
     d["faults"] = faults

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from forceqp import solvers, testing
+from forceqp import solvers
+from forceqp.bench import problems as testing
 from forceqp.errors import SettingError
-from forceqp.problem import StepProblemBuffer, step_problem
+from forceqp.control.problem import StepProblemBuffer, step_problem
 from forceqp.solvers import Status
 from forceqp.solvers.reference import ReferenceBackend, kkt_certificate, least_squares_in_box
 from forceqp.solvers.reference import least_squares

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from forceqp import solvers, testing
-from forceqp.problem import StepProblemBuffer
+from forceqp import solvers
+from forceqp.bench import problems as testing
+from forceqp.control.problem import StepProblemBuffer
 
 
 def test_kept_answers_survive_later_solves() -> None:

@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forceqp import testing
-from forceqp.problem import step_problem
+from forceqp.bench import problems as testing
+from forceqp.control.problem import step_problem
 from forceqp.solvers.reference import least_squares
 from forceqp.solvers.reference.dual_newton import dual_newton
 from forceqp.solvers.reference.workspace import N_INT, make_workspace

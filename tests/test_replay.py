@@ -1,4 +1,4 @@
-"""The 3-D replay page (forceqp.replay): the arm's geometry, the page's content, and the page
+"""The 3-D replay page (forceqp.bench.replay): the arm's geometry, the page's content, and the page
 in a real browser (headless Chromium, the Debian package ``chromium``; .ci/run installs it).
 
 The browser test keeps its screenshot under the test's tmp dir (``replay.png``) and copies it
@@ -19,8 +19,8 @@ import pytest
 
 import forceqp
 from forceqp import cli
-from forceqp.loop.assemble import robot_model, true_params
-from forceqp.replay import ReplayError, arm_points, main, scenario_of_run, scene_data, write_replay
+from forceqp.scenario.build import robot_model, true_params
+from forceqp.bench.replay import ReplayError, arm_points, scenario_of_run, scene_data, write_replay
 from forceqp.robots.iiwa_dh import build_model
 from forceqp.scenario import load_scenario
 
@@ -42,7 +42,7 @@ def run_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def page(run_dir, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("page") / "replay.html"
-    assert main([str(run_dir), "--out", str(out)]) == 0
+    assert cli.main(["replay", str(run_dir), "--out", str(out)]) == 0
     return out
 
 
@@ -124,11 +124,11 @@ def test_page_is_self_contained(page):
 
 
 def test_unknown_run_dir_is_a_clear_error(tmp_path, capsys):
-    assert main([str(tmp_path / "nothing"), "--out", str(tmp_path / "x.html")]) == 2
+    assert cli.main(["replay", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.html")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("forceqp replay: error:") and "no such run folder" in err
+    assert err.startswith("forceqp: error:") and "no such run folder" in err
     (tmp_path / "empty").mkdir()
-    assert main([str(tmp_path / "empty")]) == 2
+    assert cli.main(["replay", str(tmp_path / "empty")]) == 2
     assert "no trace.csv" in capsys.readouterr().err
 
 
@@ -211,7 +211,7 @@ def test_urdf_arm_is_drawn_with_its_base_pose_tool_offset_and_parameters(name):
     the oracle; the drawing is Pinocchio's forward kinematics of an edited copy)."""
     import dataclasses
 
-    from forceqp.loop.assemble import params_estimate
+    from forceqp.scenario.build import params_estimate
     from forceqp.robots.urdf import rpy_matrix
 
     sc = load_scenario(name)

@@ -21,8 +21,8 @@ import pytest
 import qpsolvers
 
 from forceqp import solvers
-from forceqp.problem import step_problem
-from forceqp.testing import random_feasible_problem, random_infeasible_problem
+from forceqp.control.problem import step_problem
+from forceqp.bench.problems import random_feasible_problem, random_infeasible_problem
 
 
 # ---------------------------------------------------------------------------------------

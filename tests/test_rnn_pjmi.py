@@ -15,10 +15,10 @@ import qpsolvers
 import forceqp
 from forceqp import solvers
 from forceqp.errors import SettingError
-from forceqp.problem import StepProblemBuffer, step_problem
+from forceqp.control.problem import StepProblemBuffer, step_problem
 from forceqp.robots import IiwaKinematics
 from forceqp.solvers import Status
-from forceqp.testing import (
+from forceqp.bench.problems import (
     TRUE_LENGTHS,
     random_box,
     random_feasible_problem,
@@ -284,7 +284,7 @@ def test_windup_without_remedy_bounded_with_leak_or_clamp():
 
 def test_leak_fixed_point_is_the_relaxed_problem(reference):
     """With leak ℓ the fixed point solves min ωᵀω + ‖Jω − b‖²/ℓ over the box: the relaxed
-    problem of forceqp.problem with ρ = 1/ℓ."""
+    problem of forceqp.control.problem with ρ = 1/ℓ."""
     rng = np.random.default_rng(8)
     pr = well_conditioned(rng, 3, smin=0.3)
     leak = 1e-2

@@ -21,7 +21,7 @@ import qpsolvers
 from scipy.integrate import solve_ivp
 
 from forceqp import solvers
-from forceqp.testing import random_feasible_problem, random_infeasible_problem
+from forceqp.bench.problems import random_feasible_problem, random_infeasible_problem
 
 EPS, DT, PERIODS = 0.002, 0.001, 8
 

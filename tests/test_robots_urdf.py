@@ -12,8 +12,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from forceqp.bounds import escape_velocity_bounds
-from forceqp.loop.assemble import robot_model
+from forceqp.control.bounds import escape_velocity_bounds
+from forceqp.scenario.build import robot_model
 from forceqp.robots import ROBOTS, IiwaKinematics, UrdfRobot, shipped
 from forceqp.scenario import load_scenario
 

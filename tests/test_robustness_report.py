@@ -3,8 +3,8 @@
 import numpy as np
 import pandas as pd
 
-from forceqp.robustness_report import failing, reading
-from forceqp.sweep import robustness_table
+from forceqp.bench.robustness_report import failing, reading
+from forceqp.bench.sweep import robustness_table
 
 
 def synthetic_sweep():

@@ -1,4 +1,4 @@
-"""forceqp.runner: the store's resume rule, fingerprints, and the executor's error paths."""
+"""forceqp.bench.runner: the store's resume rule, fingerprints, and the executor's error paths."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from forceqp import runner
+from forceqp.bench import runner
 
 
 def _task(key: str, fp: str, artifacts: tuple[str, ...] = ()) -> runner.Task:

@@ -52,7 +52,7 @@ def test_adaptive_scenarios_start_from_the_chapters_estimates():
 def test_load_by_path_and_overrides(tmp_path):
     from importlib import resources
 
-    text = resources.files("forceqp.scenarios").joinpath("circle.toml").read_text()
+    text = resources.files("forceqp.scenario.shipped").joinpath("circle.toml").read_text()
     p = tmp_path / "mine.toml"
     p.write_text(text.replace('name = "circle"', 'name = "mine"'))
     sc = load_scenario(str(p))

@@ -12,7 +12,7 @@ import pytest
 
 import forceqp
 from forceqp.errors import ScenarioError
-from forceqp.loop.assemble import params_estimate, params_range, robot_model, true_params
+from forceqp.scenario.build import params_estimate, params_range, robot_model, true_params
 from forceqp.robots import ROBOTS, UrdfRobot
 from forceqp.scenario import load_scenario, scenario_from_dict
 
@@ -215,7 +215,7 @@ def test_urdf_key_only_with_model_urdf_and_urdf_keys_not_with_dh(tmp_path):
 
 def _circle_path():
     from importlib import resources
-    return str(resources.files("forceqp.scenarios").joinpath("circle.toml"))
+    return str(resources.files("forceqp.scenario.shipped").joinpath("circle.toml"))
 
 
 def test_unsupported_joint_type_in_the_chain(tmp_path):

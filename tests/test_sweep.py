@@ -10,8 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from forceqp import cli, sweep
-from forceqp.metrics import SUMMARY_COLUMNS
+from forceqp import cli
+from forceqp.bench import sweep
+from forceqp.bench.metrics import SUMMARY_COLUMNS
 from forceqp.scenario import load_scenario
 
 SOLVERS = ["reference", "osqp"]

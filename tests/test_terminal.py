@@ -34,7 +34,7 @@ def test_bench_prints_the_table_and_the_report_path(tmp_path, capsys):
 
 
 def test_the_law_shows_only_when_the_rows_ran_several():
-    from forceqp.terminal import result_table
+    from forceqp.bench.terminal import result_table
 
     row = {"scenario": "circle", "solver": "reference", "profile": "default", "adaptation": "chapter",
            "pos_rmse_m": 1e-6, "force_rmse_n": 0.9, "violation_steps": 0, "solve_us_median": 3.0,

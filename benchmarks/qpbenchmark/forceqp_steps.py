@@ -5,7 +5,7 @@ Run (from the repository root, forceqp and qpbenchmark installed, no other argum
     qpbenchmark benchmarks/qpbenchmark/forceqp_steps.py --results-path results/qpbenchmark/forceqp_steps.csv run
 
 Every problem is one control step of a shipped scenario's closed loop, recorded when the test
-set is loaded (``forceqp.export.record_problems``, ``reference`` in the loop, the scenario's
+set is loaded (``forceqp.bench.export.record_problems``, ``reference`` in the loop, the scenario's
 own dt):
 
     min_ω ½ ωᵀ P ω + qᵀ ω   s.t.   Ĵ(θ_k, â_k) ω = ẋ̂_r,k,   lb_k ≤ ω ≤ ub_k
@@ -57,7 +57,7 @@ except ImportError:  # a clone that was not pip-installed: use its own sources
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src"))
     import forceqp
 
-from forceqp.export import record_problems
+from forceqp.bench.export import record_problems
 from forceqp.scenario import load_scenario
 
 DEFAULT_PROBLEMS = 240

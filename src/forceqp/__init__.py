@@ -10,10 +10,9 @@ from __future__ import annotations
 from . import solvers
 from .errors import (ForceQPError, OutputError, ScenarioError, SettingError,
                      SolverUnavailableError, UnknownSolverError)
-from .scenario import Scenario, load_scenario, scenario_from_dict, shipped_scenarios
 from .loop import Controller, Simulation, simulate
-
-__version__ = "0.1.0"
+from .scenario import Scenario, load_scenario, scenario_from_dict, shipped_scenarios
+from .version import __version__
 
 __all__ = [
     "__version__", "solvers", "simulate", "Simulation", "Controller", "Scenario", "load_scenario",

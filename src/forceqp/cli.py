@@ -15,7 +15,8 @@
 
 Every :class:`~forceqp.errors.ForceQPError` and every usage error prints one line on stderr
 and exits with status 2; files are written atomically, so nothing half-written is left.
-Imports are lazy: ``run --no-figures`` never imports matplotlib or cvxpy.
+The heavy optional parts are imported where they are used (matplotlib by the figures, pandas by
+the tools that read traces): ``run --no-figures`` never imports matplotlib.
 """
 
 from __future__ import annotations
@@ -24,7 +25,23 @@ import argparse
 import math
 import shlex
 import sys
+import time
+from importlib import metadata
+from pathlib import Path
 from typing import Any, Sequence
+
+import numpy as np
+
+from . import adaptation, solvers
+from .version import __version__
+from .bench import export, figures, matrix, replay, sweep
+from .bench import io as fio
+from .bench.provenance import build_meta, now_iso
+from .bench.terminal import result_table
+from .errors import ForceQPError
+from .robots.registry import shipped
+from .scenario import shipped_scenarios
+from .solvers.base import PROFILES
 
 PROG = "forceqp"
 
@@ -89,10 +106,8 @@ def _key_value(text: str) -> tuple[str, str]:
 
 
 def _pkg_version(pkg: str | None) -> str:
-    from importlib import metadata
 
     if pkg is None:
-        from . import __version__
 
         return f"forceqp {__version__}"
     try:
@@ -103,7 +118,6 @@ def _pkg_version(pkg: str | None) -> str:
 
 def cmd_solvers(args: argparse.Namespace) -> int:
     """List the installed backends: name, the package (and version) behind it, kind."""
-    from . import solvers
 
     table = getattr(solvers, "_BACKENDS", {})
     rows = []
@@ -128,7 +142,6 @@ def cmd_solvers(args: argparse.Namespace) -> int:
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
     """List the shipped scenarios with their descriptions."""
-    from .scenario import shipped_scenarios
 
     items = shipped_scenarios()
     w = max((len(n) for n in items), default=4)
@@ -140,7 +153,6 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def cmd_robots(args: argparse.Namespace) -> int:
     """List the shipped robots (:func:`forceqp.robots.registry.shipped`): name, DOF, default
     end-effector frame, source."""
-    from .robots.registry import shipped
 
     rows = [(r.name, str(r.dof), r.end_effector or "-", r.source) for r in shipped()]
     head = ("name", "DOF", "end effector", "source")
@@ -152,7 +164,6 @@ def cmd_robots(args: argparse.Namespace) -> int:
 
 def cmd_laws(args: argparse.Namespace) -> int:
     """List the adaptation laws (:func:`forceqp.adaptation.available`), one line each."""
-    from . import adaptation
 
     items = adaptation.available()
     w = max((len(n) for n in items), default=4)
@@ -167,27 +178,21 @@ def _command_line(argv: Sequence[str]) -> str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """One closed-loop run into DIR: trace.csv, summary.csv, meta.json, figures."""
-    from pathlib import Path
 
-    from . import bench
-    from . import io as fio
-    from .provenance import build_meta, now_iso
 
     settings = dict(args.set or [])
-    cell = bench.Cell(args.scenario, args.solver, args.profile, args.duration, args.dt, settings,
+    cell = matrix.Cell(args.scenario, args.solver, args.profile, args.duration, args.dt, settings,
                       bool(args.relaxed))
     fio.check_writable_target(args.out)
     started = now_iso()
-    row = bench.run_cell(cell, args.out)
+    row = matrix.run_cell(cell, args.out)
     out = Path(args.out)
     settings_used = fio.read_json(out / "cell.json").get("settings", {})
     fio.write_json(out / "meta.json", build_meta(args.command_line, started, {cell.label: settings_used}))
     if not args.no_figures:
-        from . import plots
 
-        plots.plot_dir(out)
+        figures.plot_dir(out)
     if args.replay:
-        from . import replay
 
         print(f"replay page: {replay.write_replay(out, out / 'replay.html')}")
     print(f"{row['scenario']} / {row['solver']} ({row['profile']}): {row['steps']} steps, "
@@ -199,17 +204,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """The matrix (forceqp.bench.run_bench)."""
-    from . import bench
 
-    res = bench.run_bench(scenarios=args.scenarios, solver_names=args.solvers, profiles=args.profile,
+    res = matrix.run_bench(scenarios=args.scenarios, solver_names=args.solvers, profiles=args.profile,
                           duration=args.duration, out=args.out, jobs=args.jobs, rerun=args.rerun,
                           quiet=args.quiet, figures=not args.no_figures, command=args.command_line,
                           scheduler=args.scheduler, laws=args.laws)
-    from pathlib import Path
 
     report = Path(res.out) / "README.md"
     if not args.quiet:
-        from .terminal import result_table
 
         print(result_table(res.rows))
         print(f"{len(res.rows)} cells in {res.out}/summary.csv ({res.ran} run, {res.skipped} reused) "
@@ -221,11 +223,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    """Monte Carlo sweep (forceqp.sweep.run_sweep)."""
-    import time
-    from pathlib import Path
+    """Monte Carlo sweep (forceqp.bench.sweep.run_sweep)."""
 
-    from . import sweep
 
     t0 = time.monotonic()
     res = sweep.run_sweep(args.scenario, args.samples, args.solvers, args.out, duration=args.duration,
@@ -240,10 +239,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """The recorded step problems of a run as .npz (forceqp.export.export_problems)."""
-    import numpy as np
+    """The recorded step problems of a run as .npz (forceqp.bench.export.export_problems)."""
 
-    from . import export
 
     path = export.export_problems(args.scenario, duration=args.duration, out=args.out,
                                   solver=args.solver, dt=args.dt, profile=args.profile)
@@ -256,11 +253,18 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     """Redraw the figures of a run or bench folder from its saved traces."""
-    from . import plots
 
-    paths = plots.plot_dir(args.dir, jobs=args.jobs)
+    paths = figures.plot_dir(args.dir, jobs=args.jobs)
     for p in paths:
         print(p)
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """A self-contained 3-D replay page of a run (:func:`forceqp.bench.replay.write_replay`)."""
+    out = args.out if args.out else replay.default_out(args.run_dir)
+    path = replay.write_replay(args.run_dir, out, scenario=args.scenario, fps=args.fps)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 
@@ -270,7 +274,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every command."""
-    from .solvers.base import PROFILES
 
     parser = _Parser(prog=PROG, description="The per-step QP of robot force control and a closed-loop "
                                             "benchmark of its solvers (chapter 3, §3.4).")
@@ -342,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="adaptation laws (see `forceqp laws`; default: the scenario's own)")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="override the duration (s)")
     p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S", help="master seed (default 0)")
-    p.add_argument("--profile", default="default", metavar="P", help="settings profile (default|high)")
+    p.add_argument("--profile", default="default", choices=PROFILES, help="settings profile (default: default)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                    help="local worker processes (default: all cores; 1: in this process)")
@@ -357,24 +360,31 @@ def build_parser() -> argparse.ArgumentParser:
         "export", help="write a scenario's recorded per-step QPs (P, q, A, b, lb, ub, x) to an .npz file",
         description="Run SCENARIO's closed loop with a backend in the loop and write every step's "
                     "QP (3.10) as stacked arrays P, q, A, b, lb, ub plus the reference solution x "
-                    "and its status (format: forceqp.export docstring).")
+                    "and its status (format: forceqp.bench.export docstring).")
     p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="override the duration (s)")
     p.add_argument("--dt", type=_positive_float, default=None, metavar="S", help="override the control period (s)")
     p.add_argument("--solver", default="reference", metavar="NAME", help="backend in the loop (default: reference)")
-    p.add_argument("--profile", default="default", metavar="P", help="settings profile of that backend")
+    p.add_argument("--profile", default="default", choices=PROFILES, help="settings profile of that backend")
     p.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
     p.set_defaults(func=cmd_export)
 
-    from . import replay
-
-    replay.add_parser(sub)
+    p = sub.add_parser("replay", help="write a self-contained 3-D replay page (HTML) of a run",
+                       description="Write one self-contained HTML page that animates a run: the arm, "
+                                   "the surface, the desired and actual tool paths and the contact "
+                                   "force, with play/pause and a time slider.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a `forceqp run ... --out DIR` folder (or its trace.csv)")
+    p.add_argument("--out", default=None, metavar="FILE.html", help="output page (default: RUN_DIR/replay.html)")
+    p.add_argument("--scenario", default=None, metavar="SCENARIO",
+                   help="the run's scenario (default: the one its cell.json / meta.json names)")
+    p.add_argument("--fps", type=_positive_float, default=replay.DEFAULT_FPS, metavar="N",
+                   help=f"replay frames per simulated second (default {replay.DEFAULT_FPS:g})")
+    p.set_defaults(func=cmd_replay)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``forceqp`` console script; returns the exit status."""
-    from .errors import ForceQPError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()

@@ -9,14 +9,13 @@ kinematic parameters p̂ from the measured task velocity (:mod:`forceqp.adaptati
 ``chapter`` is (3.11c, d) as printed (with the measured η), the default of every scenario;
 ``normalized`` the normalised gradient; ``rls`` recursive least squares with forgetting and a
 bounded covariance. A scenario selects one with ``[controller] adaptation``; the same law
-runs for Ŵ and for p̂. :func:`with_law` returns a scenario with another law.
+runs for Ŵ and for p̂. Each :class:`Law` carries how the controller treats it
+(``printed_admittance``, ``recovers_contact``).
 """
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Any
-
+from ..errors import UnknownNameError
 from .base import ForceLaw, Law, LawGains, ParamLaw
 from .chapter import (ChapterForce, ChapterParams, ForceAdaptation, LengthAdaptation, force_flow,
                       gradient_flow, length_flow)
@@ -27,7 +26,7 @@ LAWS: dict[str, Law] = {
     law.name: law
     for law in (
         Law("chapter", "the chapter's gradient laws (3.11c, d), exact flow per step (default)",
-            ChapterForce, ChapterParams),
+            ChapterForce, ChapterParams, printed_admittance=True, recovers_contact=False),
         Law("normalized", "normalised gradient, Γηe/(1 + T ηᵀΓη): rate bounded by 1/T whatever "
             "the scale of η", NormalizedForce, NormalizedParams),
         Law("rls", "recursive least squares, forgetting over a memory time, covariance bounded "
@@ -44,23 +43,15 @@ def available() -> dict[str, str]:
 
 
 def get(name: str) -> Law:
-    """The law registered as ``name`` (ValueError listing the names otherwise)."""
+    """The law registered as ``name`` (:class:`~forceqp.errors.UnknownNameError` listing the
+    names otherwise)."""
     try:
         return LAWS[name]
     except KeyError:
-        raise ValueError(f"unknown adaptation law {name!r}; available: {', '.join(LAWS)}") from None
-
-
-def with_law(scenario: Any, name: str | None) -> Any:
-    """The scenario with ``[controller] adaptation = name`` (unchanged for None)."""
-    if name is None:
-        return scenario
-    get(name)
-    return dataclasses.replace(scenario, controller=dataclasses.replace(scenario.controller,
-                                                                        adaptation=name))
+        raise UnknownNameError("adaptation law", name, LAWS) from None
 
 
 __all__ = ["ForceLaw", "ParamLaw", "Law", "LawGains", "LAWS", "DEFAULT", "available", "get",
-           "with_law", "ChapterForce", "ChapterParams", "NormalizedForce", "NormalizedParams",
+           "ChapterForce", "ChapterParams", "NormalizedForce", "NormalizedParams",
            "RlsForce", "RlsParams", "ForceAdaptation", "LengthAdaptation", "force_flow",
            "gradient_flow", "length_flow"]

@@ -5,7 +5,7 @@ Two kinds of estimate, each a linear regression y = φᵀθ* with a measured reg
 * the interaction parameters Ŵ (:class:`ForceLaw`): the contact model F = k s + c ṡ (3.4), with
   θ = [k, c] and η = [s, ṡ]; with surface-offset estimation F = k (s_nom + δ) + c ṡ
   = k s_nom + c ṡ + (kδ)·1 is linear in θ = [k, c, kδ] with η = [s_nom, ṡ, 1]
-  (:mod:`forceqp.loop.controller`). The measurement is the force reading F (N).
+  (:mod:`forceqp.control.controller`). The measurement is the force reading F (N).
 * the kinematic parameters p̂ (:class:`ParamLaw`): ẋ = J_pos(θ, p) ω = Y(θ, ω) p (3.3), with
   the 3 × n_params regressor Y and the measured task velocity ẋ (m/s).
 
@@ -93,9 +93,21 @@ class ParamLaw(_Estimate, ABC):
 
 @dataclass(frozen=True)
 class Law:
-    """A registered adaptation law: its name, a one-line description, its two estimators."""
+    """A registered adaptation law: its name, a one-line description, its two estimators, and
+    how the controller treats its estimates (the law carries its behaviour; nothing outside
+    the registry compares law names).
+
+    Attributes:
+        printed_admittance: the reference (3.9) divides by K̂d as printed. False: by
+            max(K̂d, dt·K̂p), which keeps the sampled admittance from overshooting
+            (:mod:`forceqp.control.controller`, step 2).
+        recovers_contact: the controller searches for a lost contact by default (a scenario's
+            ``contact_recovery`` overrides it).
+    """
 
     name: str
     description: str
     force: type[ForceLaw]
     params: type[ParamLaw]
+    printed_admittance: bool = False
+    recovers_contact: bool = True

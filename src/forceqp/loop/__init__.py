@@ -1,18 +1,18 @@
-"""The closed loop as a composition: a plant, a controller, and the loop that runs them.
+"""The closed loop as a composition: plant.sense → controller.step → record → plant.step.
 
-- :mod:`~forceqp.loop.plant`: the Plant seam (reset, step, sense) and the Sensed reading;
-- :mod:`~forceqp.loop.kinematic`: the chapter's kinematic plant;
-- :mod:`~forceqp.loop.controller`: estimates, reference, box, problem, backend, fallback;
-- :mod:`~forceqp.loop.simulator`: plant.sense → controller.step → record → plant.step;
-- :mod:`~forceqp.loop.warmup`: load compiled code paths before a timed run;
-- :mod:`~forceqp.loop.assemble`: scenario → robot model, plant, controller.
+- :mod:`.simulator` — :func:`run_steps`, :class:`Simulation`, :func:`simulate`;
+- :mod:`.warmup` — load the compiled code paths before a timed run;
+- :mod:`.recorder` — the one trace contract (columns and the row writer);
+- :mod:`.controller` — the public :class:`Controller` (the core's, with ``from_scenario``).
 """
 
 from __future__ import annotations
 
+from ..plants.base import Plant, Sensed
+from ..plants.kinematic import KinematicPlant
 from .controller import Controller
-from .kinematic import KinematicPlant
-from .plant import Plant, Sensed
+from .recorder import Recorder, columns
 from .simulator import Simulation, run_steps, simulate
 
-__all__ = ["Controller", "KinematicPlant", "Plant", "Sensed", "Simulation", "run_steps", "simulate"]
+__all__ = ["Controller", "KinematicPlant", "Plant", "Sensed", "Simulation", "Recorder", "columns",
+           "run_steps", "simulate"]

@@ -2,7 +2,7 @@
 
 The loop is causal: at step k it reads the plant at t_k = k dt (θ_k, θ̇_k = ω_{k−1}, the tool
 pose and velocity, the force), the controller turns the reading into ω_k
-(:mod:`forceqp.loop.controller`), the row is recorded, and the plant holds ω_k over
+(:mod:`forceqp.control.controller`), the row is recorded, and the plant holds ω_k over
 [t_k, t_k + dt). A run whose command is non-finite or whose state runs away stops there
 (``trace.attrs["diverged"]``). The loop knows no joint count (n comes from the robot model)
 and no backend by name.
@@ -17,13 +17,13 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from numba import njit
 
-from ..problem import RELAXED_RHO
+from ..control.controller import Controller
+from ..control.problem import RELAXED_RHO
+from ..plants.base import Plant
 from ..scenario import Scenario, load_scenario
+from ..scenario.build import build
 from ..solvers.base import Backend, StepSolution
-from ..trace import STATUS_CODE, TraceBuffer, record_row
-from .assemble import make_plant
-from .controller import Controller
-from .plant import Plant
+from .recorder import Recorder
 from .warmup import WARMUP_STEPS, warm_up
 
 #: observer(k, problem, solution, omega_applied, fallback) — called after each timed step.
@@ -52,7 +52,7 @@ def _violation(v, lo, hi):
 
 
 def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: float, steps: int,
-              trace: TraceBuffer | None = None, observer: Observer | None = None,
+              trace: Recorder | None = None, observer: Observer | None = None,
               progress: Callable[[int, int], None] | None = None,
               progress_every: int = 500) -> tuple[int, bool, int]:
     """Reset plant and controller at θ0 and run ``steps`` periods; return (steps run, diverged,
@@ -60,34 +60,24 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
     reading to the recorded row: sensing, control, solve, check, record)."""
     plant.reset(theta0)
     controller.reset(theta0)
-    n = controller.n
     lim = controller.robot.limits
-    data = trace.data if trace is not None else None
-    step_col = trace.step_us if trace is not None else 0
-    n_params = controller.robot.n_params
+    rec = controller.record
     measured = plant.measures_velocity  # velocity_violation on the measured θ̇, else on ω
-    omega_prev = np.zeros(n)
+    omega_prev = np.zeros(controller.n)
     setup_ns = 0
     for k in range(steps):
         t0 = time.perf_counter_ns()
         s = plant.sense()
         omega = controller.step(s)
-        sol = controller.solution
-        setup_ns += sol.setup_ns
-        if data is not None:
+        setup_ns += rec.setup_ns
+        if trace is not None:
             qdot_norm, qdot_err = _velocity_reading(s.dtheta, omega_prev)
-            record_row(data[k], n, n_params, s.t, s.theta, omega, s.x, controller.x_d,
-                       controller.orientation_error, s.force, s.force_true, controller.force_d,
-                       controller.force_law.W[0], controller.force_law.W[1], controller.params_hat,
-                       controller.eq_residual, controller.box_violation,
-                       _violation(s.theta, lim.theta_min, lim.theta_max),
-                       _violation(s.dtheta if measured else omega, lim.dtheta_min, lim.dtheta_max),
-                       qdot_norm, qdot_err, STATUS_CODE[sol.status.value], controller.fell_back,
-                       controller.adapt_skipped, controller.recovery.state, sol.solve_ns * 1e-3)
-            data[k, step_col] = (time.perf_counter_ns() - t0) * 1e-3
+            trace.record(k, s, omega, rec, _violation(s.theta, lim.theta_min, lim.theta_max),
+                         _violation(s.dtheta if measured else omega, lim.dtheta_min, lim.dtheta_max),
+                         qdot_norm, qdot_err)
+            trace.set_step_us(k, (time.perf_counter_ns() - t0) * 1e-3)
             if observer is not None:  # measurement, outside the timed step
-                observer(k, controller.problem, sol, omega, controller.fell_back)
-            trace.rows = k + 1
+                observer(k, controller.problem, controller.solution, omega, rec.fell_back)
             if progress is not None and (k % progress_every == 0 or k == steps - 1):
                 progress(k + 1, steps)
         omega_prev[:] = omega
@@ -117,13 +107,13 @@ class Simulation:
                  fallback: str | Any = "reference", plant: Plant | None = None) -> None:
         sc = load_scenario(scenario).with_overrides(duration=duration, dt=dt)
         self.scenario = sc
-        self.controller = Controller.from_scenario(sc, solver, profile=profile, settings=settings,
-                                                   relaxed=relaxed, rho=rho, fallback=fallback)
+        parts = build(sc, solver, profile=profile, settings=settings, relaxed=relaxed, rho=rho,
+                      fallback=fallback, plant=plant)
+        self.controller, self.plant = parts.controller, parts.plant
         self.backend = self.controller.backend
         self.solver_name = solver.name if isinstance(solver, Backend) else solver
         self.profile = self.backend.profile
         self.relaxed = relaxed
-        self.plant = plant if plant is not None else make_plant(sc)
         self._warmup_setup_ns = warm_up(self.controller, self.plant, sc.robot.theta0, sc.dt,
                                         run_steps, steps=min(WARMUP_STEPS, sc.steps))
 
@@ -140,7 +130,7 @@ class Simulation:
         restored afterwards.
         """
         sc, ctl = self.scenario, self.controller
-        trace = TraceBuffer(sc.steps, ctl.n, ctl.robot.n_params)
+        trace = Recorder(sc.steps, ctl.n, ctl.robot.n_params)
         was_enabled = gc.isenabled()
         gc.disable()
         try:

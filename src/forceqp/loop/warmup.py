@@ -16,10 +16,10 @@ from typing import Callable
 
 import numpy as np
 
-from ..bounds import escape_velocity_bounds
-from ..problem import StepProblemBuffer
-from .controller import Controller
-from .plant import Plant
+from ..control.bounds import escape_velocity_bounds
+from ..control.controller import Controller
+from ..control.problem import StepProblemBuffer
+from ..plants.base import Plant
 
 #: Steps of the run replayed (and discarded) before it.
 WARMUP_STEPS = 50
@@ -33,7 +33,7 @@ def warm_up(controller: Controller, plant: Plant, theta0: np.ndarray, dt: float,
     scratch = StepProblemBuffer(buf.rows, buf.n, buf.relaxed, buf.rho)
     theta0 = np.asarray(theta0, float)
     robot.update(theta0)
-    J = robot.jacobian_at(controller._p0, buf.rows)
+    J = robot.jacobian_at(controller.params0, buf.rows)
     lb, ub = escape_velocity_bounds(theta0, lim.theta_min, lim.theta_max, lim.dtheta_min,
                                     lim.dtheta_max, controller.config.alpha)
     w_in = 0.5 * (lb + ub) + 0.05 * (ub - lb)

@@ -20,6 +20,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 
 @dataclass(frozen=True)
@@ -53,9 +54,11 @@ class RobotModel(ABC):
         n_params: number of learnable parameters p.
         param_names: one name per parameter (trace columns and reports).
         limits: the joint limits.
+        tool_frame: the frame of :meth:`pinocchio_model` at the controlled point.
     """
 
     name: str
+    tool_frame: str
     n: int
     n_params: int
     param_names: tuple[str, ...]
@@ -80,6 +83,12 @@ class RobotModel(ABC):
     @abstractmethod
     def regressor(self, omega: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Y(θ, ω) (3 × n_params) with J_pos(θ, p) ω = Y(θ, ω) p exactly."""
+
+    def pinocchio_model(self, params: np.ndarray | None = None) -> "pin.Model":
+        """A Pinocchio model of the arm with parameters p (default: the true ones) and its
+        inertias, the frame :attr:`tool_frame` at the controlled point (the physics plant and
+        the replay are generated from it). Raises ValueError when p has no such model."""
+        raise NotImplementedError(f"{type(self).__name__} has no Pinocchio model")
 
     # -- allocating conveniences (tests, analysis; not for the per-step loop) ---------------
     def pose(self, theta: np.ndarray, params: np.ndarray) -> Pose:

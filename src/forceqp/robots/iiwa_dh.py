@@ -25,50 +25,11 @@ import pinocchio as pin
 from numba import njit
 
 from .base import JointLimits, RobotModel
+from .dh import BASE_YAW, DH_ALPHA, LENGTH_JOINTS, N_JOINTS, N_LENGTHS, build_model, dh_d
+from .inertia import iiwa_dh_dynamic_model
 
-N_JOINTS = 7
-N_LENGTHS = 4
-DH_ALPHA = np.array([-np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, 0.0])
-#: Index (0-based) of the joint whose D-H d parameter is length k: D1, D3, D5, D7.
-LENGTH_JOINTS = (0, 2, 4, 6)
-BASE_YAW = -np.pi / 2
-
-
-def _rz(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rx(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def dh_d(lengths: np.ndarray) -> np.ndarray:
-    """The seven D-H offsets d = [D1, 0, D3, 0, D5, 0, D7] from a = [D1, D3, D5, D7]."""
-    d = np.zeros(N_JOINTS)
-    d[list(LENGTH_JOINTS)] = np.asarray(lengths, dtype=float)
-    return d
-
-
-def build_model(lengths: np.ndarray) -> pin.Model:
-    """A plain Pinocchio model of the arm for given lengths a (joints ``joint1..7``, frame ``tool``).
-
-    Joint i rotates about the z-axis of D-H frame i−1; its placement in the parent joint frame
-    is the fixed part ``Tz(d_{i−1}) Rx(α_{i−1})`` of the previous D-H transform (the base yaw
-    for joint 1). The tool frame is ``Tz(d_7)`` in joint 7. Kinematics only: no inertias.
-    """
-    d = dh_d(lengths)
-    model = pin.Model()
-    model.name = "lbr_iiwa"
-    parent = 0
-    placement = pin.SE3(_rz(BASE_YAW), np.zeros(3))
-    for i in range(N_JOINTS):
-        parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
-        placement = pin.SE3(_rx(DH_ALPHA[i]), np.array([0.0, 0.0, d[i]]))
-    model.addFrame(pin.Frame("tool", parent, placement, pin.FrameType.OP_FRAME))
-    return model
-
+__all__ = ["IiwaKinematics", "BASE_YAW", "DH_ALPHA", "LENGTH_JOINTS", "N_JOINTS", "N_LENGTHS",
+           "build_model", "dh_d"]
 
 @njit(cache=True)
 def _length_basis(J_world: np.ndarray, U: np.ndarray, JK: np.ndarray, J_ang: np.ndarray) -> None:
@@ -149,6 +110,7 @@ class IiwaKinematics(RobotModel):
     """
 
     name = "iiwa-dh"
+    tool_frame = "tool"
     n = N_JOINTS
     n_params = N_LENGTHS
     param_names = ("D1", "D3", "D5", "D7")
@@ -206,3 +168,12 @@ class IiwaKinematics(RobotModel):
             out = np.empty((3, N_LENGTHS))
         _regressor(self._JK, omega, out)
         return out
+
+    def pinocchio_model(self, params: np.ndarray | None = None) -> pin.Model:
+        """The arm for lengths a (default [0.36, 0.42, 0.40, 0.26], the chapter's) as a
+        Pinocchio model with the iiwa 14's link inertias (:mod:`forceqp.robots.inertia`) and
+        the frame :attr:`tool_frame` at the tool point."""
+        a = np.array([0.36, 0.42, 0.40, 0.26]) if params is None else np.asarray(params, float)
+        if a.shape != (N_LENGTHS,):
+            raise ValueError(f"{N_LENGTHS} lengths expected, got shape {a.shape}")
+        return iiwa_dh_dynamic_model(a)

@@ -55,6 +55,7 @@ p̂, and nothing is allocated per call.
 
 from __future__ import annotations
 
+import functools
 import math
 import pathlib
 from dataclasses import dataclass
@@ -63,6 +64,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ..errors import RobotModelError
 from .base import JointLimits, RobotModel
 
 #: Components smaller than this (m) count as zero (rounding of composed fixed placements).
@@ -77,12 +79,8 @@ _PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismat
 KIND_REVOLUTE, KIND_PRISMATIC = 0, 1
 
 
-class RobotDescriptionError(ValueError):
-    """A URDF that cannot give a chain: ``key`` is the scenario key it concerns."""
-
-    def __init__(self, key: str, problem: str) -> None:
-        self.key, self.problem = key, problem
-        super().__init__(problem)
+#: The URDF loader's error (kept as a name of this module; the type lives in the error tree).
+RobotDescriptionError = RobotModelError
 
 
 #: The frame :meth:`UrdfRobot.pinocchio_model` adds at the controlled point.
@@ -124,12 +122,27 @@ def load_chain(path: str | pathlib.Path, end_effector: str,
                tool_offset=(0.0, 0.0, 0.0)) -> Chain:
     """Parse ``path`` and reduce it to the chain root → ``end_effector`` (module docstring).
 
+    A file is parsed once per process: the chain is cached by (file, its size and modification
+    time, end effector, tool offset); a chain is read-only (its users copy what they change).
     Raises :class:`RobotDescriptionError` (key ``urdf`` or ``end_effector``) for a missing or
     malformed file, an unknown frame, or a chain joint of an unsupported type.
     """
     p = pathlib.Path(path)
     if not p.is_file():
         raise RobotDescriptionError("urdf", f"no such URDF file: {p}")
+    st = p.stat()
+    return _cached_chain(str(p.resolve()), st.st_size, st.st_mtime_ns, str(end_effector),
+                         tuple(float(v) for v in np.asarray(tool_offset, float).ravel()))
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_chain(path: str, size: int, mtime_ns: int, end_effector: str,
+                  tool_offset: tuple[float, ...]) -> Chain:
+    return _parse_chain(pathlib.Path(path), end_effector, tool_offset)
+
+
+def _parse_chain(p: pathlib.Path, end_effector: str, tool_offset) -> Chain:
+    """:func:`load_chain` without the cache."""
     try:
         full = pin.buildModelFromUrdf(str(p))
     except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with C++ text
@@ -348,6 +361,8 @@ class UrdfRobot(RobotModel):
             velocity limit then raises :class:`RobotDescriptionError`).
         chain: an already loaded :class:`Chain` (skips parsing).
     """
+
+    tool_frame = TOOL_FRAME
 
     def __init__(self, path: str | pathlib.Path, end_effector: str, tool_offset=(0.0, 0.0, 0.0),
                  base_position=(0.0, 0.0, 0.0), base_rpy=(0.0, 0.0, 0.0),

@@ -3,7 +3,7 @@
 A backend is a small stateful object (persistent native solver, warm start, or the RNN's
 (ω, λ) state) built once per run by :func:`forceqp.solvers.make`. Per control step the loop
 calls :meth:`Backend.solve` with the step problem (a ``qpsolvers.Problem``, see
-:mod:`forceqp.problem`) and gets a :class:`StepSolution`. Nothing outside a backend module
+:mod:`forceqp.control.problem`) and gets a :class:`StepSolution`. Nothing outside a backend module
 knows a solver's native API.
 """
 

@@ -3,7 +3,7 @@
 Every backend calls :func:`check_step_problem` first and answers a problem it rejects with
 :func:`invalid_problem` (status ``error``, x = 0, ``info["error"]`` the reason) — never
 ``optimal``, never an exception from inside a solver. The contract is the step problem (3.10)
-as :mod:`forceqp.problem` builds it:
+as :mod:`forceqp.control.problem` builds it:
 
     min ½ xᵀPx + qᵀx   s.t.   A x = b,   lb ≤ x ≤ ub,
 

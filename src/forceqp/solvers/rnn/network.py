@@ -6,7 +6,7 @@ With Ĵ = ``problem.A``, ẋ̂_r = ``problem.b`` and Ω = [lb, ub] the network i
 
 Generalised to the step problem ``min ½ xᵀPx + qᵀx  s.t.  Ax = b,  lb ≤ x ≤ ub`` with
 P = diag(p), p > 0 (the chapter's case is P = 2I, q = 0; the relaxed variant of
-:mod:`forceqp.problem` has P = diag(2I, 2ρI)). Write D = P/2 (so ½xᵀPx = xᵀDx, the chapter's
+:mod:`forceqp.control.problem` has P = diag(2I, 2ρI)). Write D = P/2 (so ½xᵀPx = xᵀDx, the chapter's
 H(ω) = ωᵀω when D = I). The projection network is
 
     ε ẋ = −x + π(λ),     π(λ) = P_Ω(−D⁻¹(q/2 + Aᵀλ)),
@@ -23,7 +23,7 @@ returns y = 2λ and the implied box multiplier z_box = −(P x + q + Aᵀ y). Bo
 the fixed point (with a leak, at the leaky fixed point below).
 
 **Leak.** With ℓ > 0 the fixed point is the KKT point of min xᵀDx + qᵀx + ‖Ax − b‖²/ℓ over the
-box — the relaxed problem of :mod:`forceqp.problem` with ρ = 1/ℓ — so λ stays bounded when the
+box — the relaxed problem of :mod:`forceqp.control.problem` with ρ = 1/ℓ — so λ stays bounded when the
 step is infeasible (b ∉ A(Ω)), where without it λ integrates a residual that never vanishes.
 The clamp (``lambda_clamp`` c: λ clipped to [−c, c] after each sub-step, :func:`clamp_lambda`) is
 the other remedy.

@@ -1,0 +1,39 @@
+"""The controller's typed configuration: gains, adaptation law, rates and ranges.
+
+The control core's own value (a scenario's ``[controller]`` table parses into it, but it knows
+nothing of TOML): :class:`~forceqp.control.controller.Controller` reads it, nothing else does.
+Units: alpha (1/s, the escape-velocity gain α of §3.3.1), epsilon (s, the network's time
+constant ε of (3.11a-b)), gamma_w, gamma_a (the adaptation gains Γ₁, Γ₂ of (3.11c, d)),
+tangential_gain, orientation_gain (1/s, K_t, K_o of (3.9)), stiffness_range (N/m),
+damping_range (N·s/m), length_range (m), forgetting_time (s), contact_timeout (s),
+search_speed (m/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    alpha: float = 8.0
+    epsilon: float = 0.002
+    gamma_w: np.ndarray = field(default_factory=lambda: np.array([5000.0, 3000.0]))
+    gamma_a: np.ndarray = field(default_factory=lambda: np.full(4, 100.0))
+    adapt: bool = True
+    eta: str = "measured"
+    tangential_gain: float = 10.0
+    orientation_gain: float = 10.0
+    stiffness_range: np.ndarray = field(default_factory=lambda: np.array([100.0, 1.0e6]))
+    damping_range: np.ndarray = field(default_factory=lambda: np.array([0.5, 1.0e4]))
+    length_range: np.ndarray = field(default_factory=lambda: np.array([0.05, 1.0]))
+    adaptation: str = "chapter"
+    forgetting_time: float = 0.5
+    rls_p0: np.ndarray = field(default_factory=lambda: np.array([1.0e9, 1.0e4]))
+    estimate_surface_offset: bool = False
+    contact_timeout: float = 0.2
+    search_speed: float = 0.05
+    #: search for a lost contact (None: the law's default, ``Law.recovers_contact``)
+    contact_recovery: bool | None = None

@@ -1,0 +1,73 @@
+"""The controller's contact state and the recovery from a lost contact.
+
+States (trace column ``contact_state``): 0 approach (no contact yet), 1 contact, 2 search.
+
+* A reading above the contact threshold F_c = max(CONTACT_MIN_N, CONTACT_FRACTION·|F_d|) is a
+  contact: approach → contact, search → contact (the contact has returned).
+* The controller believes it is in contact in state 1, or when the tool penetrates the believed
+  surface (s > 0 on it). When the reading stays at or below F_c for longer than the timeout
+  while it believes so, the contact is lost (the surface moved, or it is not where it was
+  believed to be): contact/approach → search. While searching the controller moves along −n
+  at the search speed (:mod:`forceqp.control.admittance`), the tangential motion unchanged.
+* A non-finite reading carries no information: the state and the timer are left as they are.
+
+On the return of the contact the controller moves its believed surface to where the contact
+returned (:meth:`forceqp.control.controller.Controller.step`); with the old belief (3.9) would
+read the new contact as centimetres of penetration and pull away.
+
+The threshold sits well above a force sensor's noise and well below any desired force.
+Recovery is on by default for every adaptation law but the chapter's (``[controller]
+contact_recovery``, default: ``adaptation != "chapter"``): the chapter's loop has no recovery,
+and its scenarios keep their results (with a lagging backend the tool can lose the contact
+there). With recovery off the timeout never expires and the state stays 0 or 1.
+"""
+
+from __future__ import annotations
+
+APPROACH, CONTACT, SEARCH = 0, 1, 2
+
+#: Contact threshold: this fraction of the desired force ...
+CONTACT_FRACTION = 0.25
+#: ... and at least this (N).
+CONTACT_MIN_N = 0.5
+
+
+class ContactRecovery:
+    """The contact state machine (module docstring)."""
+
+    def __init__(self, timeout_s: float, search_speed: float) -> None:
+        self.timeout_s = float(timeout_s)
+        self.search_speed = float(search_speed)
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = APPROACH
+        self.low_s = 0.0  # time the reading has stayed at or below the threshold (s)
+
+    @staticmethod
+    def threshold(force_d: float) -> float:
+        """F_c (N) for the desired force F_d."""
+        return max(CONTACT_MIN_N, CONTACT_FRACTION * abs(force_d))
+
+    def update(self, force: float, force_d: float, penetration: float, dt: float) -> bool:
+        """Advance by one reading; True when the contact has just returned after a search."""
+        if not force == force or force in (float("inf"), float("-inf")):
+            return False
+        if force > self.threshold(force_d):
+            self.low_s = 0.0
+            resumed = self.state == SEARCH
+            self.state = CONTACT
+            return resumed
+        if self.state == CONTACT or (self.state == APPROACH and penetration > 0.0):
+            self.low_s += dt
+            if self.low_s > self.timeout_s * (1.0 + 1e-9):  # (sums of dt carry rounding)
+                self.state = SEARCH
+                self.low_s = 0.0
+        elif self.state == APPROACH:  # above the believed surface: still approaching
+            self.low_s = 0.0
+        return False
+
+    @property
+    def search_rate(self) -> float:
+        """ṡ_r while searching (m/s), else 0 (the admittance's own)."""
+        return self.search_speed if self.state == SEARCH else 0.0
