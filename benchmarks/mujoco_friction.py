@@ -9,7 +9,7 @@ Two rows per speed, both pressing about 20 N and sliding at constant speed for 0
   plant's surface body (0.05 kg, k = 5000 N/m, d = 20 N·s/m) through a contact pair with MuJoCo's
   elliptic friction cone (μ = 0.3, condim 3, friction time constant 4 physics steps — the plant's
   former setting — or ``--friction-steps``);
-* ``plant``: the physics plant itself (the D-H iiwa of ``tests/test_mujoco_plant.py``, its
+* ``plant``: the physics plant itself (the D-H iiwa of ``tests/support.py``, its
   Coulomb law), driven along the same line by a resolved-rate hold (for at most 15 cm).
 
 Columns: control samples (1 kHz) with no contact force, the normal force's mean and standard
@@ -84,7 +84,7 @@ def run_cone(speed: float, mu: float, friction_steps: float) -> tuple[np.ndarray
 
 def run_plant(speed: float, mu: float) -> tuple[np.ndarray, np.ndarray]:
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-    from test_mujoco_plant import make_plant, slide
+    from support import make_plant, slide
 
     plant = make_plant(friction=mu)
     fn, ft = [], []

@@ -117,10 +117,11 @@ class Controller:
         # admittance damping floor dt·K̂p (step 2 of the module docstring), 0 for a printed one
         self._kd_floor_per_kp = 0.0 if self.law.printed_admittance else self.dt
         self.estimate_offset = bool(config.estimate_surface_offset)
-        recovers = (self.law.recovers_contact if config.contact_recovery is None
-                    else config.contact_recovery)
+        #: whether a lost contact is searched for: the config's ``contact_recovery``, else the law's
+        self.recovers_contact = bool(self.law.recovers_contact if config.contact_recovery is None
+                                     else config.contact_recovery)
         # recovery off: a timeout that never expires (the contact state is still tracked)
-        self.recovery = ContactRecovery(config.contact_timeout if recovers else math.inf,
+        self.recovery = ContactRecovery(config.contact_timeout if self.recovers_contact else math.inf,
                                         config.search_speed)
         self._p0 = np.array(params0, float)
         self._p_range = config.length_range if params_range is None else np.asarray(params_range, float)

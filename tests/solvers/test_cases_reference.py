@@ -25,7 +25,7 @@ from forceqp.solvers import Status
 from forceqp.solvers.base import CHECK_TOL
 from forceqp.solvers.reference import ReferenceBackend, least_squares_in_box
 
-CASES = Path(__file__).parent / "data" / "step_qp_traps.npz"
+CASES = Path(__file__).resolve().parents[1] / "data" / "step_qp_traps.npz"
 
 
 def _case(name: str) -> qpsolvers.Problem:

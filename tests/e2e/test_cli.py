@@ -16,6 +16,7 @@ from forceqp.bench import metrics
 from forceqp.cli import main
 from forceqp.scenario import load_scenario, shipped_scenarios
 from forceqp.loop.recorder import COLUMNS, columns
+from support import ERD_UR5, ur5_doc
 
 #: summary.csv's columns, copied literally from the bench issue (#4, "summary.csv — exact columns"),
 #: not from the code's own constant, with the columns later issues added where they say:
@@ -267,11 +268,10 @@ def test_run_a_third_party_urdf_named_by_absolute_path_with_figures(tmp_path):
     """`forceqp run my.toml` with example-robot-data's UR5 (a URDF nobody here wrote)."""
     import xml.etree.ElementTree as ET
 
-    from test_scenario_robot import ERD_UR5, _ur5  # the same user scenario, one copy
 
     urdf = ERD_UR5
     toml = tmp_path / "my.toml"
-    toml.write_text(_ur5(urdf=urdf), encoding="utf-8")
+    toml.write_text(ur5_doc(urdf=urdf), encoding="utf-8")
     out = tmp_path / "run"
     assert main(["run", str(toml), "--solver", "reference", "--duration", "0.4", "--replay", "--out", str(out)]) == 0
     df = _check_summary_file(out / "summary.csv", 1)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from importlib import metadata
 
 import numpy as np
 import pytest
@@ -15,45 +14,7 @@ from forceqp.errors import ScenarioError
 from forceqp.scenario.build import params_estimate, params_range, robot_model, true_params
 from forceqp.robots import ROBOTS, UrdfRobot
 from forceqp.scenario import load_scenario, scenario_from_dict
-
-ERD = metadata.distribution("example-robot-data").locate_file(
-    "cmeel.prefix/share/example-robot-data/robots")
-ERD_UR5 = str(ERD / "ur_description/urdf/ur5_robot.urdf")
-ERD_PANDA = str(ERD / "panda_description/urdf/panda.urdf")
-
-UR5_THETA0 = [0.0, -1.9, 1.9, -1.5707963267948966, -1.5707963267948966, 0.0]
-
-
-def _doc(robot: str) -> str:
-    """A user's scenario around a [robot] table; the plane and circle sit at the UR5's start."""
-    return f"""
-name = "user"
-duration = 13.0
-dt = 0.001
-task = "pose"
-[robot]
-{robot}
-[surface]
-point = [0.3495019340830111, 0.10915, 0.39303653726715116]
-normal = [0.0, 0.0, 1.0]
-stiffness = 5000.0
-damping = 20.0
-[path]
-type = "circle"
-center = [0.2495019340830111, 0.10915, 0.39303653726715116]
-radius = 0.1
-omega = 0.5
-u = [1.0, 0.0, 0.0]
-v = [0.0, 1.0, 0.0]
-[force]
-type = "constant"
-value = 20.0
-"""
-
-
-def _ur5(extra: str = "", urdf: str = ERD_UR5, theta0=UR5_THETA0) -> str:
-    return _doc(f'model = "urdf"\nurdf = "{urdf}"\nend_effector = "tool0"\n'
-                f"theta0 = {list(theta0)!r}\n{extra}")
+from support import ERD_UR5, UR5_THETA0, scenario_doc, ur5_doc
 
 
 def _write(tmp_path, text, name="my.toml"):
@@ -75,7 +36,7 @@ def _error(tmp_path, text) -> ScenarioError:
 # -- the user's URDF by path ------------------------------------------------------------
 
 def test_user_urdf_by_absolute_and_relative_path(tmp_path):
-    sc = load_scenario(str(_write(tmp_path, _ur5("kinematic_error = 0.01"))))
+    sc = load_scenario(str(_write(tmp_path, ur5_doc("kinematic_error = 0.01"))))
     rb = sc.robot
     assert rb.model == "urdf" and rb.end_effector == "tool0" and rb.n == 6
     assert rb.joint_names == ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
@@ -96,14 +57,14 @@ def test_user_urdf_by_absolute_and_relative_path(tmp_path):
     # a relative path is resolved against the scenario file's folder
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "arm.urdf").write_text(open(ERD_UR5).read())
-    rel = load_scenario(str(_write(tmp_path / "sub", _ur5(urdf="arm.urdf"))))
+    rel = load_scenario(str(_write(tmp_path / "sub", ur5_doc(urdf="arm.urdf"))))
     assert rel.robot.urdf == str((tmp_path / "sub" / "arm.urdf").resolve())
 
 
 def test_user_urdf_runs_in_the_closed_loop(tmp_path):
     """example-robot-data's UR5 (nobody here wrote it) through the user's path: a scenario
     file naming the URDF by absolute path, simulated with the reference."""
-    sc = load_scenario(str(_write(tmp_path, _ur5("kinematic_error = 0.01"))))
+    sc = load_scenario(str(_write(tmp_path, ur5_doc("kinematic_error = 0.01"))))
     tr = forceqp.simulate(sc, solver="reference", duration=6.0)
     assert not tr.attrs["diverged"] and len(tr) == 6000
     assert "theta_6" in tr.columns and "theta_7" not in tr.columns and "a_hat_8" in tr.columns
@@ -117,13 +78,13 @@ def test_user_urdf_runs_in_the_closed_loop(tmp_path):
 
 def test_shipped_robot_defaults_and_overrides(tmp_path):
     th0 = "[0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]"
-    sc = scenario_from_dict(tomllib.loads(_doc(f'model = "panda"\ntheta0 = {th0}')))
+    sc = scenario_from_dict(tomllib.loads(scenario_doc(f'model = "panda"\ntheta0 = {th0}')))
     rb = sc.robot
     assert rb.end_effector == "panda_hand_tcp" and rb.urdf == str(ROBOTS["panda"].path)
     np.testing.assert_array_equal(rb.theta_min, [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
     np.testing.assert_array_equal(rb.dtheta_max, [2.175] * 4 + [2.61] * 3)
     np.testing.assert_array_equal(params_estimate(sc), true_params(sc))  # kinematic_error 0
-    over = scenario_from_dict(tomllib.loads(_doc(
+    over = scenario_from_dict(tomllib.loads(scenario_doc(
         f'model = "panda"\ntheta0 = {th0}\ndtheta_min = [-1.0, -1, -1, -1, -1, -1, -1]\n'
         'dtheta_max = [1.0, 1, 1, 1, 1, 1, 1]\ntool_offset = [0.0, 0.0, 0.05]\n'
         'base_position = [0.1, 0.0, 0.0]\nbase_rpy = [0.0, 0.0, 1.5707963267948966]')))
@@ -165,51 +126,51 @@ def test_shipped_robot_scenarios_start_16mm_above_the_plane_tool_down():
 # -- errors -----------------------------------------------------------------------------
 
 def test_missing_urdf_file(tmp_path):
-    err = _error(tmp_path, _ur5(urdf=str(tmp_path / "nope.urdf")))
+    err = _error(tmp_path, ur5_doc(urdf=str(tmp_path / "nope.urdf")))
     assert err.key == "robot.urdf" and "no such URDF file" in err.problem
 
 
 def test_malformed_urdf(tmp_path):
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name='a'></robot")
-    err = _error(tmp_path, _ur5(urdf=str(bad)))
+    err = _error(tmp_path, ur5_doc(urdf=str(bad)))
     assert err.key == "robot.urdf" and "malformed URDF" in err.problem
 
 
 def test_unknown_end_effector(tmp_path):
-    err = _error(tmp_path, _doc(f'model = "urdf"\nurdf = "{ERD_UR5}"\nend_effector = "flange9"\n'
+    err = _error(tmp_path, scenario_doc(f'model = "urdf"\nurdf = "{ERD_UR5}"\nend_effector = "flange9"\n'
                                 f"theta0 = {UR5_THETA0!r}"))
     assert err.key == "robot.end_effector" and "no frame 'flange9'" in err.problem
     assert "wrist_3_link" in err.problem  # lists the links
 
 
 def test_theta0_wrong_length_names_the_chain(tmp_path):
-    err = _error(tmp_path, _ur5(theta0=UR5_THETA0 + [0.0]))
+    err = _error(tmp_path, ur5_doc(theta0=UR5_THETA0 + [0.0]))
     assert err.key == "robot.theta0"
     assert "must have 6 entries" in err.problem and "shoulder_pan_joint" in err.problem
     assert "wrist_3_joint" in err.problem and "got 7" in err.problem
 
 
 def test_theta0_outside_limits(tmp_path):
-    err = _error(tmp_path, _ur5(theta0=[0.0, -1.9, 3.5, -1.57, -1.57, 0.0]))
+    err = _error(tmp_path, ur5_doc(theta0=[0.0, -1.9, 3.5, -1.57, -1.57, 0.0]))
     assert err.key == "robot.theta0" and "elbow_joint" in err.problem and "outside" in err.problem
 
 
 def test_lengths_only_with_the_dh_arm(tmp_path):
     for k in ("lengths", "lengths_estimate"):
-        err = _error(tmp_path, _ur5(f"{k} = [0.36, 0.42, 0.40, 0.26]"))
+        err = _error(tmp_path, ur5_doc(f"{k} = [0.36, 0.42, 0.40, 0.26]"))
         assert err.key == f"robot.{k}" and "only with model = 'iiwa-dh'" in err.problem
 
 
 def test_urdf_key_only_with_model_urdf_and_urdf_keys_not_with_dh(tmp_path):
-    err = _error(tmp_path, _doc(f'model = "ur5e"\nurdf = "{ERD_UR5}"\ntheta0 = {UR5_THETA0!r}'))
+    err = _error(tmp_path, scenario_doc(f'model = "ur5e"\nurdf = "{ERD_UR5}"\ntheta0 = {UR5_THETA0!r}'))
     assert err.key == "robot.urdf" and "only with model = 'urdf'" in err.problem
     chapter = open(_circle_path()).read()
     err = _error(tmp_path, chapter.replace("[robot]\n", "[robot]\nkinematic_error = 0.01\n"))
     assert err.key == "robot.kinematic_error" and "iiwa-dh" in err.problem
-    err = _error(tmp_path, _doc(f'model = "urdf"\nurdf = "{ERD_UR5}"\ntheta0 = {UR5_THETA0!r}'))
+    err = _error(tmp_path, scenario_doc(f'model = "urdf"\nurdf = "{ERD_UR5}"\ntheta0 = {UR5_THETA0!r}'))
     assert err.key == "robot.end_effector" and "missing required key" in err.problem
-    err = _error(tmp_path, _doc('model = "kuka"\ntheta0 = [0.0]'))
+    err = _error(tmp_path, scenario_doc('model = "kuka"\ntheta0 = [0.0]'))
     assert err.key == "robot.model" and "'iiwa14'" in err.problem
 
 
@@ -225,7 +186,7 @@ def test_unsupported_joint_type_in_the_chain(tmp_path):
 <joint name="j0" type="{kind}"><parent link="a"/><child link="b"/></joint>
 <joint name="j1" type="revolute"><parent link="b"/><child link="c"/><axis xyz="0 0 1"/>
 <limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>""")
-        err = _error(tmp_path, _doc(f'model = "urdf"\nurdf = "{u}"\nend_effector = "c"\ntheta0 = [0.0]'))
+        err = _error(tmp_path, scenario_doc(f'model = "urdf"\nurdf = "{u}"\nend_effector = "c"\ntheta0 = [0.0]'))
         assert err.key == "robot.urdf" and "'j0'" in err.problem and "only revolute" in err.problem
 
 
@@ -236,16 +197,16 @@ def test_joint_without_velocity_limit_needs_an_override(tmp_path):
 <joint name="arm" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0.3 0 0"/>
 <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>""")
     body = f'model = "urdf"\nurdf = "{u}"\nend_effector = "c"\ntheta0 = [0.0, 0.0]\n'
-    err = _error(tmp_path, _doc(body))
+    err = _error(tmp_path, scenario_doc(body))
     assert err.key == "robot.dtheta_max" and "wheel" in err.problem and "arm" not in err.problem
-    sc = load_scenario(str(_write(tmp_path, _doc(body + "dtheta_min = [-2.0, -1.0]\ndtheta_max = [2.0, 1.0]"),
+    sc = load_scenario(str(_write(tmp_path, scenario_doc(body + "dtheta_min = [-2.0, -1.0]\ndtheta_max = [2.0, 1.0]"),
                                   "ok.toml")))
     assert sc.robot.theta_min[0] == -math.inf and sc.robot.theta_max[0] == math.inf
     np.testing.assert_array_equal(sc.robot.dtheta_max, [2.0, 1.0])
 
 
 def test_gamma_a_has_one_entry_per_parameter_and_ranges_hold(tmp_path):
-    err = _error(tmp_path, _ur5() + "[controller]\ngamma_a = [100.0, 100.0, 100.0, 100.0]\n")
+    err = _error(tmp_path, ur5_doc() + "[controller]\ngamma_a = [100.0, 100.0, 100.0, 100.0]\n")
     assert err.key == "controller.gamma_a" and "must have 8 entries" in err.problem
-    err = _error(tmp_path, _ur5("kinematic_error = 0.1"))
+    err = _error(tmp_path, ur5_doc("kinematic_error = 0.1"))
     assert err.key == "robot.kinematic_error" and "outside its projection range" in err.problem

@@ -32,7 +32,7 @@ from forceqp.bench import fuzz
 from forceqp.control.problem import step_problem
 from forceqp.solvers import CHECK_TOL, Status
 
-DATA = Path(__file__).parent / "data" / "step_qp_traps.npz"
+DATA = Path(__file__).resolve().parents[1] / "data" / "step_qp_traps.npz"
 QP = (["osqp", "proxqp", "clarabel"] + ["qpsolvers:" + s for s in
       ("clarabel", "daqp", "highs", "osqp", "piqp", "proxqp", "quadprog", "scs")])
 PROFILES = ("default", "high")

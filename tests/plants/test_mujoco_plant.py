@@ -19,57 +19,10 @@ from forceqp.plants.mujoco import MujocoPlant
 from forceqp.scenario.build import mujoco_plant as mujoco_plant_from_scenario
 from forceqp.loop.simulator import Simulation
 from forceqp.scenario import load_scenario
+from support import DT, continuous_ur5e_urdf, PLANE_Z, D, Hold, K, make_plant, press, slide
 
 LENGTHS = np.array([0.36, 0.42, 0.40, 0.26])
 THETA0 = np.array([0.0, np.pi / 3, 0.0, np.pi / 3, 0.0, np.pi / 3, 0.0])
-PLANE_Z = 0.094
-K, D = 5000.0, 20.0
-DT = 0.001
-
-
-def make_plant(friction=0.3, plane_z=PLANE_Z, sensor=None, gravity=True, timestep=0.0005,
-               **faults) -> MujocoPlant:
-    model = iiwa_dh_dynamic_model(LENGTHS)
-    kp, kv = mm.critically_damped_gains(model, THETA0, 400.0)
-    geo = mm.PlantGeometry(model.getFrameId("tool"), np.array([0.0, 0.0, plane_z]),
-                           np.array([0.0, 0.0, 1.0]), K, D, friction, 0.005, 0.05, timestep, gravity,
-                           THETA0, kp, kv)
-    return MujocoPlant(model, geo, sensor or ForceSensor(), **faults)
-
-
-class Hold:
-    """Resolved-rate motion on the true model (independent of the plant's own readings of ẋ):
-    ω = J⁺ [g (x_t − x); g log(R0 Rᵀ)] towards a moving target x_t(t), orientation held."""
-
-    def __init__(self, gain=30.0):
-        self.model = iiwa_dh_dynamic_model(LENGTHS)
-        self.data = self.model.createData()
-        self.tool = self.model.getFrameId("tool")
-        self.gain = gain
-        pin.framesForwardKinematics(self.model, self.data, THETA0)
-        self.R0 = self.data.oMf[self.tool].rotation.copy()
-
-    def omega(self, theta, target, velocity=np.zeros(3)):
-        pin.framesForwardKinematics(self.model, self.data, theta)
-        M = self.data.oMf[self.tool]
-        J = pin.computeFrameJacobian(self.model, self.data, theta, self.tool,
-                                     pin.LOCAL_WORLD_ALIGNED)
-        err = np.r_[velocity + self.gain * (target - M.translation),
-                    self.gain * pin.log3(self.R0 @ M.rotation.T)]
-        return np.linalg.lstsq(J, err, rcond=None)[0]
-
-
-def press(plant, depth, seconds=1.0, hold=None, x0=None):
-    """Press the tool ``depth`` below the undeformed plane and hold it; return the last reading."""
-    hold = hold or Hold()
-    plant.reset(THETA0)
-    s = plant.sense()
-    target = (s.x if x0 is None else x0).copy()
-    target[2] = PLANE_Z - depth
-    for _ in range(int(round(seconds / DT))):
-        s = plant.sense()
-        assert plant.step(hold.omega(s.theta, target), DT)
-    return plant.sense()
 
 
 def test_surface_force_is_stiffness_times_deflection_at_rest():
@@ -129,20 +82,6 @@ def test_xdot_is_the_true_jacobian_times_measured_theta_dot():
     assert np.abs(s.dtheta - omega).max() > 1e-9  # measured, not the command
     pin.framesForwardKinematics(hold.model, hold.data, s.theta)
     np.testing.assert_allclose(s.x, hold.data.oMf[hold.tool].translation, atol=1e-12)
-
-
-def slide(plant, speed, steps=300, skip=100, depth=0.004):
-    """Press ``depth`` and slide along x at ``speed``; yield (reading, plant) after ``skip``."""
-    hold = Hold()
-    s = press(plant, depth, seconds=0.5, hold=hold)
-    target = s.x.copy()
-    target[2] = PLANE_Z - depth
-    v = np.array([speed, 0.0, 0.0])
-    for k in range(steps):
-        s = plant.sense()
-        if k >= skip:
-            yield s
-        assert plant.step(hold.omega(s.theta, target + v * (k * DT), v), DT)
 
 
 @pytest.mark.parametrize("mu, speed", [(0.3, 0.05), (0.6, 0.05), (0.3, 0.2), (0.3, 0.5)])
@@ -409,7 +348,6 @@ def test_continuous_joints_on_the_physics_plant(tmp_path):
     import tomllib
     from importlib import resources
 
-    from test_mujoco_model import continuous_ur5e_urdf
 
     from forceqp.scenario import scenario_from_dict
 

@@ -9,8 +9,8 @@ def fd_velocity(path, t, h=1e-6):
     return (path.position(t + h) - path.position(t - h)) / (2 * h)
 
 
-def test_circle_matches_chapter():
-    path = load_scenario("circle").path
+def test_circle_matches_chapter(circle):
+    path = circle.path
     for t in np.linspace(0, 20, 41):
         want = [-0.1 + 0.1 * np.cos(0.5 * t), -0.6 - 0.1 * np.sin(0.5 * t), 0.094]
         np.testing.assert_allclose(path.position(t), want, atol=1e-15)
@@ -33,7 +33,7 @@ def test_points_switch_at_times():
     np.testing.assert_allclose(path.velocity(7.0), 0.0)
 
 
-def test_force_profiles():
-    assert load_scenario("circle").force(3.0) == 20.0
+def test_force_profiles(circle):
+    assert circle.force(3.0) == 20.0
     f = load_scenario("rhodonea").force
     assert np.isclose(f(2.0), 20 + 5 * np.sin(0.4))

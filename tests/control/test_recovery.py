@@ -152,6 +152,6 @@ def test_recovery_defaults_by_law():
         if given is not None:
             d["controller"]["contact_recovery"] = given
         sc = scenario_from_dict(d, source="<test>")
-        assert sc.controller.recovers_contact is expected, (law, given)
         ctl = Simulation(sc, "reference").controller
+        assert ctl.recovers_contact is expected, (law, given)
         assert (ctl.recovery.timeout_s == 0.2) is expected

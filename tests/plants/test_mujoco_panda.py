@@ -18,7 +18,7 @@ from forceqp.loop.simulator import run_steps
 from forceqp.robots.base import JointLimits, RobotModel
 from forceqp.scenario import scenario_from_dict
 from forceqp.loop.recorder import Recorder as TraceBuffer
-from test_mujoco_model import panda_arm
+from support import panda_arm
 
 READY = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
 #: Segment ends: the origins of joints 2, 4, 6 and the TCP (joint ids of the reduced model).

@@ -4,7 +4,6 @@ compilation of the iiwa 14 numbers written as MJCF."""
 
 from __future__ import annotations
 
-import os
 
 import mujoco
 import numpy as np
@@ -14,28 +13,10 @@ import pytest
 from forceqp.plants import mujoco_model as mm
 from forceqp.robots.inertia import IIWA14_CHAIN, check_axes, iiwa_dh_dynamic_model
 from forceqp.robots.iiwa_dh import build_model
+from support import continuous_ur5e_urdf, panda_arm
 
 LENGTHS = np.array([0.36, 0.42, 0.40, 0.26])
 THETA0 = np.array([0.0, np.pi / 3, 0.0, np.pi / 3, 0.0, np.pi / 3, 0.0])
-
-
-def panda_urdf() -> str:
-    """example-robot-data's Panda URDF (installed with the cmeel example-robot-data package)."""
-    base = os.path.dirname(pin.__file__)
-    while base != os.path.dirname(base) and not os.path.isdir(os.path.join(base, "share")):
-        base = os.path.dirname(base)
-    path = os.path.join(base, "share", "example-robot-data", "robots", "panda_description", "urdf",
-                        "panda.urdf")
-    assert os.path.isfile(path), f"example-robot-data's panda.urdf not found at {path}"
-    return path
-
-
-def panda_arm() -> tuple[pin.Model, int]:
-    """The Panda arm: fingers locked (merged into the hand by buildReducedModel), tool = TCP."""
-    full = pin.buildModelFromUrdf(panda_urdf())
-    locked = [full.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
-    arm = pin.buildReducedModel(full, locked, pin.neutral(full))
-    return arm, arm.getFrameId("panda_hand_tcp")
 
 
 def iiwa() -> tuple[pin.Model, int]:
@@ -61,19 +42,6 @@ def shipped(name: str):
         return model, model.getFrameId(TOOL_FRAME)
 
     return make
-
-
-def continuous_ur5e_urdf(directory) -> tuple[str, str]:
-    """The shipped UR5e with every joint made continuous (a URDF like UR's older ones, or
-    Kinova's), written into ``directory``; returns (path, end-effector frame)."""
-    import pathlib
-
-    from forceqp.robots.registry import ROBOTS as SHIPPED_ROBOTS
-
-    info = SHIPPED_ROBOTS["ur5e"]
-    path = pathlib.Path(directory) / "ur5e_continuous.urdf"
-    path.write_text(pathlib.Path(info.path).read_text().replace('type="revolute"', 'type="continuous"'))
-    return str(path), info.end_effector
 
 
 def ur5e_continuous() -> tuple[pin.Model, int]:

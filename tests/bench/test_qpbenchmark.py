@@ -18,7 +18,7 @@ import pytest
 
 import forceqp
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TEST_SET = ROOT / "benchmarks" / "qpbenchmark" / "forceqp_steps.py"
 #: qpbenchmark 2.7.1's results columns (qpbenchmark/results.py), in order.
 CSV_COLUMNS = ["problem", "solver", "settings", "runtime", "found", "primal_residual", "dual_residual",

@@ -44,8 +44,8 @@ def read(out) -> pd.DataFrame:
 # sampling
 
 
-def test_samples_are_in_their_ranges_and_independent_of_n():
-    sc = load_scenario("circle")
+def test_samples_are_in_their_ranges_and_independent_of_n(circle):
+    sc = circle
     smp = sweep.draw_samples(sc, 400, seed=11)
     k = np.array([s.stiffness for s in smp])
     d = np.array([s.damping for s in smp])
@@ -66,8 +66,8 @@ def test_samples_are_in_their_ranges_and_independent_of_n():
     assert sweep.draw_samples(sc, 3, seed=12)[0] != smp[0]
 
 
-def test_clipped_theta0_inside_tight_limits():
-    sc = load_scenario("circle")
+def test_clipped_theta0_inside_tight_limits(circle):
+    sc = circle
     rb = sc.robot
     import dataclasses
 
@@ -78,8 +78,8 @@ def test_clipped_theta0_inside_tight_limits():
         assert np.all(th >= tight.theta_min) and np.all(th <= tight.theta_max)
 
 
-def test_sample_applies_the_truth_only():
-    sc = load_scenario("circle")
+def test_sample_applies_the_truth_only(circle):
+    sc = circle
     s = sweep.draw_samples(sc, 1, seed=3)[0]
     sc2 = s.apply(sc)
     assert sc2.surface.stiffness == s.stiffness and sc2.surface.damping == s.damping
