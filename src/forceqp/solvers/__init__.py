@@ -10,9 +10,11 @@ removes one name from :func:`available` instead of breaking ``import forceqp``.
 ``qpsolvers:<name>`` reaches any solver that qpsolvers reports installed.
 
 The solver boundary is shared, not per backend: :mod:`.check` is the one check of the step
-problem and the one error constructor (every backend), :mod:`.output` the one classification
-of a QP solver's answer (the loop's residual check, confirmed infeasibility) used by every
-QP-solver backend; no backend module imports another backend's module.
+problem and the one error constructor (every backend), :mod:`.residual` the one residual
+function, :mod:`.output` the one classification of a QP solver's answer (the loop's residual
+check, confirmed infeasibility) used by every QP-solver backend, and :mod:`.native` the one
+``solve()`` of the native adapters (check, native call, verdict, residual check, duals); no
+backend module imports another backend's module.
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ import numpy as np
 import qpsolvers
 
 from ..errors import SettingError
+from .residual import residuals
 
 #: Absolute tolerance of the loop's own check of a QP backend's output (equality residual
 #: and box violation, both ∞-norm), per settings profile.
@@ -71,20 +72,23 @@ class StepSolution:
 
 
 def eq_residual(problem: qpsolvers.Problem, x: np.ndarray) -> float:
-    """‖A x − b‖∞ (0 when the problem has no equality rows)."""
+    """‖A x − b‖∞ (0 when the problem has no equality rows; inf when x is not finite), by
+    :func:`.residual.residuals`."""
     if problem.A is None:
-        return 0.0
-    return float(np.max(np.abs(problem.A @ x - problem.b)))
+        return 0.0 if np.all(np.isfinite(x)) else np.inf
+    x = np.asarray(x, dtype=float)
+    inf = np.full(x.shape[0], np.inf)
+    return float(residuals(np.asarray(problem.A, float), np.asarray(problem.b, float), -inf, inf, x)[0])
 
 
 def box_violation(problem: qpsolvers.Problem, x: np.ndarray) -> float:
-    """max(0, lb − x, x − ub)∞."""
-    v = 0.0
-    if problem.lb is not None:
-        v = max(v, float(np.max(problem.lb - x)))
-    if problem.ub is not None:
-        v = max(v, float(np.max(x - problem.ub)))
-    return max(v, 0.0)
+    """max(0, lb − x, x − ub)∞ (a missing bound is ±inf; inf when x is not finite), by
+    :func:`.residual.residuals`."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    lb = np.full(n, -np.inf) if problem.lb is None else np.asarray(problem.lb, float)
+    ub = np.full(n, np.inf) if problem.ub is None else np.asarray(problem.ub, float)
+    return float(residuals(np.zeros((0, n)), np.zeros(0), lb, ub, x)[1])
 
 
 class Backend:

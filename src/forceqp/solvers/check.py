@@ -1,4 +1,5 @@
-"""The one check of the step problem at the solver boundary, and the one residual function.
+"""The one check of the step problem at the solver boundary (and :func:`~.residual.residuals`,
+the one residual function, re-exported for the compiled backends).
 
 Every backend calls :func:`check_step_problem` first and answers a problem it rejects with
 :func:`invalid_problem` (status ``error``, x = 0, ``info["error"]`` the reason) — never
@@ -34,6 +35,10 @@ import qpsolvers
 from numba import njit
 
 from .base import Status, StepSolution
+from .residual import residuals
+
+__all__ = ["check_step_problem", "invalid_problem", "not_spd", "residuals", "structure_defect",
+           "value_defect", "PD_RTOL", "SYM_RTOL", "VALUE_MESSAGES"]
 
 #: Relative symmetry tolerance of P: |P_ij − P_ji| ≤ SYM_RTOL·√(P_ii P_jj).
 SYM_RTOL = 1e-12
@@ -187,21 +192,3 @@ def invalid_problem(problem: qpsolvers.Problem, message: str, **info: Any) -> St
     n = int(q.shape[0]) if type(q) is _ND and q.ndim == 1 else 0
     info["error"] = message
     return StepSolution(x=np.zeros(n), status=Status.ERROR, info=info)
-
-
-@njit(cache=True)
-def residuals(A: np.ndarray, b: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray):
-    """(‖A x − b‖∞, max(0, lb − x, x − ub)∞) in one pass; (inf, inf) when x is not finite."""
-    for i in range(x.shape[0]):
-        if not np.isfinite(x[i]):
-            return np.inf, np.inf
-    eq = 0.0
-    for r in range(A.shape[0]):
-        acc = -b[r]
-        for c in range(A.shape[1]):
-            acc += A[r, c] * x[c]
-        eq = max(eq, abs(acc))
-    box = 0.0
-    for i in range(x.shape[0]):
-        box = max(box, lb[i] - x[i], x[i] - ub[i])
-    return eq, box

@@ -33,7 +33,7 @@ confirms it (:func:`.output.confirm_infeasible`; else ``inaccurate`` with
 ``info["unconfirmed_infeasible"]``); MaxIterations, MaxTime → iteration_limit; NumericalError,
 InsufficientProgress and the rest → error; then the loop's own residual check
 (:func:`.output.judge`) can downgrade ``optimal`` to ``inaccurate``.
-Input: :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
+Input (the one ``solve()`` of :mod:`.native`): :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
 which an interior-point method may "solve" to within its tolerance) gets
 :func:`.check.invalid_problem` (status ``error``), never a solver call.
 
@@ -62,15 +62,17 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from .base import Backend, StepSolution, Status
-from .check import check_step_problem, invalid_problem
-from .output import finite_or_none, infeasible_or_inaccurate, judge
+from .base import Status
+from .native import NativeAnswer, NativeBackend
+from .output import finite_or_none
 
 
-class ClarabelBackend(Backend):
+class ClarabelBackend(NativeBackend):
     """Persistent Clarabel ``DefaultSolver`` with per-step data updates."""
 
     name = "clarabel"
+    LABEL = "Clarabel"
+    CATCH = BaseException  # Rust panics surface as PanicException (a BaseException)
     SETTINGS = {
         "tol_gap_abs": 1e-8,
         "tol_gap_rel": 1e-8,
@@ -182,66 +184,51 @@ class ClarabelBackend(Backend):
     def _structure_key(self, problem: qpsolvers.Problem, n: int, m: int) -> tuple:
         return (n, m, np.isfinite(problem.lb).tobytes(), np.isfinite(problem.ub).tobytes())
 
-    def solve(self, problem: qpsolvers.Problem) -> StepSolution:
-        """One Clarabel solve of the step problem on the persistent solver."""
-        bad = check_step_problem(problem)
-        if bad is not None:
-            return invalid_problem(problem, bad)
-        n = int(problem.q.shape[0])
-        m = int(problem.A.shape[0])
-        info: dict[str, Any] = {}
-        setup_ns = 0
-        try:
-            t0 = time.perf_counter_ns()
-            key = self._structure_key(problem, n, m)
-            rebuild = self._solver is None or key != self._key or not self._updatable
-            P = np.asarray(problem.P, dtype=float)
-            P_changed = not rebuild and not np.array_equal(P, self._P_cache)
-            if P_changed:
-                off = np.triu(P)
-                off[self._P_mask] = 0.0
-                rebuild = bool(np.any(off))
-            if rebuild:
-                self._setup(problem, n, m, key)
-                setup_ns = time.perf_counter_ns() - t0
-                info["rebuilt"] = True
-            else:
-                self._fill(problem)
-                kw: dict[str, Any] = {}
-                if P_changed:
-                    kw["P"] = P[self._P_rows, self._P_cols]
-                    self._P_cache = P.copy()
-                self._solver.update(q=np.array(problem.q, dtype=float), A=self._Cx[self._valid], b=self._d, **kw)
-                info["update_ns"] = time.perf_counter_ns() - t0
-            t1 = time.perf_counter_ns()
-            sol = self._solver.solve()
-            t2 = time.perf_counter_ns()
-            native = str(sol.status)
-            x_raw, z_raw, iters = sol.x, sol.z, int(sol.iterations)
-        except BaseException as exc:  # Rust panics surface as PanicException (BaseException)
-            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
-                raise
-            self._solver = None
-            return invalid_problem(problem, f"{type(exc).__name__}: {exc}")
+    def _drop(self) -> None:
+        self._solver = None
 
-        info["native_status"] = native
-        status = self._statuses.get(native, Status.ERROR)
-        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
-        if status is Status.ERROR:
-            info["error"] = f"Clarabel status {native}"
-        elif status is Status.INFEASIBLE:  # no x either way; confirmed or inaccurate
-            status = infeasible_or_inaccurate(problem, info, self.name)
-        x, status = judge(problem, np.asarray(x_raw) if usable else None, status, self.check_tol, info)
+    def _call(self, problem: qpsolvers.Problem, n: int, m: int, info: dict[str, Any]) -> NativeAnswer:
+        """Update the persistent solver's data (or build it), solve."""
+        setup_ns = 0
+        t0 = time.perf_counter_ns()
+        key = self._structure_key(problem, n, m)
+        rebuild = self._solver is None or key != self._key or not self._updatable
+        P = np.asarray(problem.P, dtype=float)
+        P_changed = not rebuild and not np.array_equal(P, self._P_cache)
+        if P_changed:
+            off = np.triu(P)
+            off[self._P_mask] = 0.0
+            rebuild = bool(np.any(off))
+        if rebuild:
+            self._setup(problem, n, m, key)
+            setup_ns = time.perf_counter_ns() - t0
+            info["rebuilt"] = True
+        else:
+            self._fill(problem)
+            kw: dict[str, Any] = {}
+            if P_changed:
+                kw["P"] = P[self._P_rows, self._P_cols]
+                self._P_cache = P.copy()
+            self._solver.update(q=np.array(problem.q, dtype=float), A=self._Cx[self._valid], b=self._d, **kw)
+            info["update_ns"] = time.perf_counter_ns() - t0
+        t1 = time.perf_counter_ns()
+        sol = self._solver.solve()
+        t2 = time.perf_counter_ns()
+        native = str(sol.status)
+        return NativeAnswer(status=self._statuses.get(native, Status.ERROR), native=native,
+                            x=np.asarray(sol.x), iterations=int(sol.iterations), solve_ns=t2 - t1,
+                            setup_ns=setup_ns, raw=sol.z)
+
+    def _finish(self, ans: NativeAnswer, x: np.ndarray, status: Status, n: int, m: int,
+                info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """y = z[:m]; z_box = z_U − z_L scattered to the variables."""
         y = z_box = None
         if status in (Status.OPTIMAL, Status.INACCURATE):
             kU = self._U.size
-            zz = finite_or_none(z_raw, m + kU + self._L.size)
+            zz = finite_or_none(ans.raw, m + kU + self._L.size)
             if zz is not None:
                 y = zz[:m].copy()
                 z_box = np.zeros(n)
                 z_box[self._U] += zz[m:m + kU]
                 z_box[self._L] -= zz[m + kU:]
-        return StepSolution(
-            x=x, status=status, iterations=iters, y=y, z_box=z_box,
-            solve_ns=t2 - t1 + info.get("update_ns", 0), setup_ns=setup_ns, info=info,
-        )
+        return y, z_box

@@ -31,7 +31,7 @@ problem deep inside its box infeasible). Then the loop's own check (:func:`.outp
 downgrades an ``optimal`` whose ‖A x − b‖∞ or box violation exceeds ``check_tol`` to
 ``inaccurate`` (``info["native_status"]`` keeps OSQP's word).
 
-Input: :func:`.check.check_step_problem` first; a rejected problem gets
+Input (the one ``solve()`` of :mod:`.native`): :func:`.check.check_step_problem` first; a rejected problem gets
 :func:`.check.invalid_problem` (status ``error``), never a solver call.
 
 Profiles (``default`` = OSQP 1.x's own defaults; ``high`` as qpbenchmark's high accuracy):
@@ -67,9 +67,9 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from .base import Backend, StepSolution, Status
-from .check import check_step_problem, invalid_problem
-from .output import finite_or_none, infeasible_or_inaccurate, judge
+from .base import Status
+from .native import NativeAnswer, NativeBackend
+from .output import finite_or_none
 
 _INF = 1e30
 
@@ -90,10 +90,11 @@ def _status_map() -> dict[int, Status]:
     }
 
 
-class OSQPBackend(Backend):
+class OSQPBackend(NativeBackend):
     """Persistent, warm-started OSQP on the step problem (3.10). See the module docstring."""
 
     name = "osqp"
+    LABEL = "OSQP"
     SETTINGS = {
         "eps_abs": 1e-3,
         "eps_rel": 1e-3,
@@ -189,69 +190,58 @@ class OSQPBackend(Backend):
 
     # -- solve -------------------------------------------------------------------------
 
-    def solve(self, problem: qpsolvers.Problem) -> StepSolution:
-        """One OSQP solve of the step problem, updating the persistent object in place."""
-        bad = check_step_problem(problem)
-        if bad is not None:
-            return invalid_problem(problem, bad)
-        n = int(problem.q.shape[0])
-        m = int(problem.A.shape[0])
-        info: dict[str, Any] = {}
-        setup_ns = 0
-        try:
-            t0 = time.perf_counter_ns()
-            rebuild = self._solver is None or self._shape != (n, m)
-            P = np.asarray(problem.P, dtype=float)
-            P_changed = not rebuild and not np.array_equal(P, self._P_cache)
-            if P_changed and not self._P_fits(P):
-                rebuild = True
-            if rebuild:
-                self._setup(problem, n, m)
-                setup_ns = time.perf_counter_ns() - t0
-                info["rebuilt"] = True
-            else:
-                self._fill(problem)
-                kw: dict[str, Any] = {}
-                if P_changed:
-                    kw["Px"] = P[self._P_rows, self._P_cols]
-                    self._P_cache = P.copy()
-                self._solver.update(Ax=self._Cx.ravel(), q=self._q, l=self._l, u=self._u, **kw)
-            if self.settings["warm_start"]:
-                if self._x_prev is not None:
-                    self._solver.warm_start(x=self._x_prev, y=self._y_prev)
-                    info["warm_started"] = True
-                elif not rebuild:
-                    self._solver.warm_start(x=np.zeros(n), y=np.zeros(n + m))
-            t1 = time.perf_counter_ns()
-            if not rebuild:
-                info["update_ns"] = t1 - t0
-            res = self._solver.solve(raise_error=False)
-            t2 = time.perf_counter_ns()
-        except Exception as exc:  # never let a native failure escape into the loop
-            self._solver = None
-            self.reset()
-            return invalid_problem(problem, f"{type(exc).__name__}: {exc}")
+    def _drop(self) -> None:
+        self._solver = None
+        self.reset()
 
-        code = int(res.info.status_val)
-        info["native_status"] = str(res.info.status)
+    def _call(self, problem: qpsolvers.Problem, n: int, m: int, info: dict[str, Any]) -> NativeAnswer:
+        """Update the persistent object in place (or build it), warm-start, solve."""
+        setup_ns = 0
+        t0 = time.perf_counter_ns()
+        rebuild = self._solver is None or self._shape != (n, m)
+        P = np.asarray(problem.P, dtype=float)
+        P_changed = not rebuild and not np.array_equal(P, self._P_cache)
+        if P_changed and not self._P_fits(P):
+            rebuild = True
+        if rebuild:
+            self._setup(problem, n, m)
+            setup_ns = time.perf_counter_ns() - t0
+            info["rebuilt"] = True
+        else:
+            self._fill(problem)
+            kw: dict[str, Any] = {}
+            if P_changed:
+                kw["Px"] = P[self._P_rows, self._P_cols]
+                self._P_cache = P.copy()
+            self._solver.update(Ax=self._Cx.ravel(), q=self._q, l=self._l, u=self._u, **kw)
+        if self.settings["warm_start"]:
+            if self._x_prev is not None:
+                self._solver.warm_start(x=self._x_prev, y=self._y_prev)
+                info["warm_started"] = True
+            elif not rebuild:
+                self._solver.warm_start(x=np.zeros(n), y=np.zeros(n + m))
+        t1 = time.perf_counter_ns()
+        if not rebuild:
+            info["update_ns"] = t1 - t0
+        res = self._solver.solve(raise_error=False)
+        t2 = time.perf_counter_ns()
         info["status_polish"] = int(getattr(res.info, "status_polish", 0))
         info["rho_estimate"] = float(getattr(res.info, "rho_estimate", np.nan))
-        status = self._statuses.get(code, Status.ERROR)
-        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
-        if status is Status.ERROR:
-            info["error"] = f"OSQP status {res.info.status}"
-        elif status is Status.INFEASIBLE:  # no x either way; confirmed or inaccurate
-            status = infeasible_or_inaccurate(problem, info, self.name)
-        x, status = judge(problem, res.x if usable else None, status, self.check_tol, info)
-        y_all = finite_or_none(res.y, n + m) if usable else None
+        status = self._statuses.get(int(res.info.status_val), Status.ERROR)
+        return NativeAnswer(status=status, native=str(res.info.status), x=res.x,
+                            iterations=int(res.info.iter), solve_ns=t2 - t1, setup_ns=setup_ns,
+                            raw=res.y)
+
+    def _finish(self, ans: NativeAnswer, x: np.ndarray, status: Status, n: int, m: int,
+                info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """y = y_osqp[:m], z_box = y_osqp[m:]; the warm start kept when the answer is sound."""
+        usable = ans.status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
+        y_all = finite_or_none(ans.raw, n + m) if usable else None
         y = z = None
         if y_all is not None and status in (Status.OPTIMAL, Status.INACCURATE):
             y, z = y_all[:m], y_all[m:]
         self._remember(x, y_all, status, info)
-        return StepSolution(
-            x=x, status=status, iterations=int(res.info.iter), y=y, z_box=z,
-            solve_ns=t2 - t1 + info.get("update_ns", 0), setup_ns=setup_ns, info=info,
-        )
+        return y, z
 
     def _remember(self, x: np.ndarray, y_all: np.ndarray | None, status: Status, info: dict[str, Any]) -> None:
         """Keep (x, y) as next step's warm start only when this step's answer is sound."""

@@ -37,7 +37,7 @@ Status: PROXQP_SOLVED → optimal; MAX_ITER_REACHED → iteration_limit; PRIMAL/
 (:func:`.output.confirm_infeasible`; else ``inaccurate`` with ``info["unconfirmed_infeasible"]``);
 SOLVED_CLOSEST_PRIMAL_FEASIBLE → inaccurate; NOT_RUN/other → error; then the loop's own
 residual check (:func:`.output.judge`) can downgrade ``optimal`` to ``inaccurate``.
-Input: :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
+Input (the one ``solve()`` of :mod:`.native`): :func:`.check.check_step_problem` first; a rejected problem (e.g. lb > ub by any gap,
 which proxsuite's box handling would otherwise solve as if the box were not empty) gets
 :func:`.check.invalid_problem` (status ``error``), never a solver call.
 Known trap (recorded in the tests): ProxQP has reported PRIMAL_INFEASIBLE on feasible step
@@ -76,15 +76,16 @@ from typing import Any
 import numpy as np
 import qpsolvers
 
-from .base import Backend, StepSolution, Status
-from .check import check_step_problem, invalid_problem
-from .output import finite_or_none, infeasible_or_inaccurate, judge
+from .base import Status
+from .native import NativeAnswer, NativeBackend
+from .output import finite_or_none
 
 
-class ProxQPBackend(Backend):
+class ProxQPBackend(NativeBackend):
     """Persistent, warm-started dense ProxQP on the step problem (3.10)."""
 
     name = "proxqp"
+    LABEL = "ProxQP"
     SETTINGS = {
         "eps_abs": 1e-5,
         "eps_rel": 0.0,
@@ -150,70 +151,62 @@ class ProxQPBackend(Backend):
         self._shape = (n, m)
         self._prev_ok = True  # nothing bad to inherit: the first solve starts cold
 
-    def solve(self, problem: qpsolvers.Problem) -> StepSolution:
-        """One ProxQP solve of the step problem on the persistent dense model."""
-        bad = check_step_problem(problem)
-        if bad is not None:
-            return invalid_problem(problem, bad)
-        n = int(problem.q.shape[0])
-        m = int(problem.A.shape[0])
-        info: dict[str, Any] = {}
+    def _drop(self) -> None:
+        self._qp = None
+        self.reset()
+
+    def _call(self, problem: qpsolvers.Problem, n: int, m: int, info: dict[str, Any]) -> NativeAnswer:
+        """Update the persistent dense model (or init it), solve; once more cold on a failed
+        warm solve when ``retry_cold``."""
         setup_ns = solve_ns = 0
         iters = 0
-        try:
+        t0 = time.perf_counter_ns()
+        rebuild = self._qp is None or self._shape != (n, m) or not self._prev_ok
+        if rebuild:
+            self._setup(problem, n, m)
+            setup_ns += time.perf_counter_ns() - t0
+            info["rebuilt"] = True
+        else:
+            H = None
+            P = np.asarray(problem.P, dtype=float)
+            if not np.array_equal(P, self._H):
+                self._H = P.copy()
+                H = self._H
+            A = problem.A if m else None
+            b = problem.b if m else None
+            self._qp.update(H, problem.q, A, b, None, None, None, problem.lb, problem.ub)
+            info["update_ns"] = time.perf_counter_ns() - t0
+            info["warm_started"] = bool(self.settings["warm_start"])
+        t1 = time.perf_counter_ns()
+        self._qp.solve()
+        solve_ns += time.perf_counter_ns() - t1
+        native = self._qp.results.info.status
+        iters += int(self._qp.results.info.iter)
+        if (
+            self.settings["retry_cold"] and info.get("warm_started")
+            and self._statuses.get(native) is not Status.OPTIMAL
+        ):
+            # A warm start from a far-away previous step can end in a false
+            # PRIMAL_INFEASIBLE: re-init cold and solve once more (recorded).
+            info["warm_native_status"] = str(native)
+            info["retried_cold"] = True
             t0 = time.perf_counter_ns()
-            rebuild = self._qp is None or self._shape != (n, m) or not self._prev_ok
-            if rebuild:
-                self._setup(problem, n, m)
-                setup_ns += time.perf_counter_ns() - t0
-                info["rebuilt"] = True
-            else:
-                H = None
-                P = np.asarray(problem.P, dtype=float)
-                if not np.array_equal(P, self._H):
-                    self._H = P.copy()
-                    H = self._H
-                A = problem.A if m else None
-                b = problem.b if m else None
-                self._qp.update(H, problem.q, A, b, None, None, None, problem.lb, problem.ub)
-                info["update_ns"] = time.perf_counter_ns() - t0
-                info["warm_started"] = bool(self.settings["warm_start"])
+            self._setup(problem, n, m)
             t1 = time.perf_counter_ns()
+            setup_ns += t1 - t0
             self._qp.solve()
             solve_ns += time.perf_counter_ns() - t1
             native = self._qp.results.info.status
             iters += int(self._qp.results.info.iter)
-            if (
-                self.settings["retry_cold"] and info.get("warm_started")
-                and self._statuses.get(native) is not Status.OPTIMAL
-            ):
-                # A warm start from a far-away previous step can end in a false
-                # PRIMAL_INFEASIBLE: re-init cold and solve once more (recorded).
-                info["warm_native_status"] = str(native)
-                info["retried_cold"] = True
-                t0 = time.perf_counter_ns()
-                self._setup(problem, n, m)
-                t1 = time.perf_counter_ns()
-                setup_ns += t1 - t0
-                self._qp.solve()
-                solve_ns += time.perf_counter_ns() - t1
-                native = self._qp.results.info.status
-                iters += int(self._qp.results.info.iter)
-            r = self._qp.results
-            x_raw, y_raw, z_raw = r.x, r.y, r.z
-        except Exception as exc:  # never let a native failure escape into the loop
-            self._qp = None
-            self.reset()
-            return invalid_problem(problem, f"{type(exc).__name__}: {exc}")
+        r = self._qp.results
+        return NativeAnswer(status=self._statuses.get(native, Status.ERROR), native=str(native),
+                            x=r.x, iterations=iters, solve_ns=solve_ns, setup_ns=setup_ns,
+                            raw=(r.y, r.z))
 
-        info["native_status"] = str(native)
-        status = self._statuses.get(native, Status.ERROR)
-        usable = status in (Status.OPTIMAL, Status.INACCURATE, Status.ITERATION_LIMIT)
-        if status is Status.ERROR:
-            info["error"] = f"ProxQP status {native}"
-        elif status is Status.INFEASIBLE:  # no x either way; confirmed or inaccurate
-            status = infeasible_or_inaccurate(problem, info, self.name)
-        x, status = judge(problem, x_raw if usable else None, status, self.check_tol, info)
+    def _finish(self, ans: NativeAnswer, x: np.ndarray, status: Status, n: int, m: int,
+                info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """y, and z_box = the box part of proxsuite's z; the next step warm only when sound."""
+        y_raw, z_raw = ans.raw
         y = z = None
         if status in (Status.OPTIMAL, Status.INACCURATE):
             y = finite_or_none(y_raw, m)
@@ -223,7 +216,4 @@ class ProxQPBackend(Backend):
             y is not None and z is not None
             and max(info.get("eq_residual", np.inf), info.get("box_violation", np.inf)) <= 100.0 * self.check_tol
         )
-        return StepSolution(
-            x=x, status=status, iterations=iters, y=y, z_box=z,
-            solve_ns=solve_ns + info.get("update_ns", 0), setup_ns=setup_ns, info=info,
-        )
+        return y, z

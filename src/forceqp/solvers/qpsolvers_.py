@@ -33,7 +33,7 @@ scs        eps_abs=1e-9, eps_rel=0
 other      nothing
 =========  ======================================================================
 
-Input: :func:`.check.check_step_problem` first; a rejected problem gets
+Input (the one ``solve()`` of :mod:`.native`): :func:`.check.check_step_problem` first; a rejected problem gets
 :func:`.check.invalid_problem` (status ``error``) and no solver call (daqp, clarabel and piqp
 "solve" a box with lb > ub by a tolerance-sized gap).
 
@@ -63,9 +63,9 @@ import numpy as np
 import qpsolvers
 
 from ..errors import SettingError
-from .base import Backend, StepSolution, Status
-from .check import check_step_problem, invalid_problem
-from .output import confirm_infeasible, finite_or_none, judge
+from .base import Status
+from .native import NativeAnswer, NativeBackend
+from .output import confirm_infeasible, finite_or_none
 
 # ---------------------------------------------------------------------------------------
 # qpsolvers:<solver>
@@ -139,7 +139,7 @@ for _prof in PROFILE_SETTINGS_BY_SOLVER["proxqp"].values():
     _prof.update(_PROXQP_CAPS)
 
 
-class QPSolversBackend(Backend):
+class QPSolversBackend(NativeBackend):
     """``qpsolvers:<solver>``: one ``qpsolvers.solve_problem`` call per step, no persistence.
 
     Args:
@@ -175,31 +175,34 @@ class QPSolversBackend(Backend):
         kwargs.update({k: self.settings[k] for k in self.user_settings})
         self.kwargs = kwargs
 
-    def solve(self, problem: qpsolvers.Problem) -> StepSolution:
-        """Solve one step problem through ``qpsolvers.solve_problem`` (built from scratch)."""
-        bad = check_step_problem(problem)
-        if bad is not None:
-            return invalid_problem(problem, bad)
-        n = int(problem.q.shape[0])
-        m = int(problem.A.shape[0])
-        info: dict[str, Any] = {"solver": self.solver_name}
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                t0 = time.perf_counter_ns()
-                sol = qpsolvers.solve_problem(problem, solver=self.solver_name, **self.kwargs)
-                t1 = time.perf_counter_ns()
-        except Exception as exc:  # native solvers raise many types; never crash the loop
-            return invalid_problem(problem, f"{type(exc).__name__}: {exc}", solver=self.solver_name)
+    def _new_info(self) -> dict[str, Any]:
+        return {"solver": self.solver_name}
+
+    def _call(self, problem: qpsolvers.Problem, n: int, m: int, info: dict[str, Any]) -> NativeAnswer:
+        """One ``qpsolvers.solve_problem`` call (qpsolvers converts and builds from scratch)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t0 = time.perf_counter_ns()
+            sol = qpsolvers.solve_problem(problem, solver=self.solver_name, **self.kwargs)
+            t1 = time.perf_counter_ns()
         native = _native_status(self.solver_name, sol)
-        info["native_status"] = native
+        status = Status.OPTIMAL if sol.found else _status_not_found(native)
+        return NativeAnswer(status=status, native=native, x=sol.x,
+                            iterations=_iterations(self.solver_name, sol), solve_ns=t1 - t0, raw=sol)
+
+    def _classify(self, problem: qpsolvers.Problem, ans: NativeAnswer,
+                  info: dict[str, Any]) -> tuple[Status, bool]:
+        """found → optimal; a bare "not found" → infeasible when confirmed, else error; a
+        native word → its status (x kept for inaccurate / iteration_limit)."""
+        sol = ans.raw
+        info["native_status"] = ans.native
         info["found"] = bool(sol.found)
         # x is kept when the solver found one, or when it says its x is merely inaccurate or
         # iteration-limited; an infeasibility or error verdict gives zeros.
         usable = bool(sol.found)
         if sol.found:
             status = Status.OPTIMAL
-        elif native == "not found":
+        elif ans.native == "not found":
             # The solver said nothing but "no solution" (quadprog, daqp, highs through
             # qpsolvers): tell infeasibility from a solver failure, off the clock.
             if confirm_infeasible(problem, info, self.name):
@@ -208,17 +211,19 @@ class QPSolversBackend(Backend):
                 status = Status.ERROR
                 info["error"] = f"{self.solver_name} found no solution although the problem is feasible"
         else:
-            status = _status_not_found(native)
+            status = ans.status
             usable = status in (Status.INACCURATE, Status.ITERATION_LIMIT)
             if status is Status.INFEASIBLE and not confirm_infeasible(problem, info, self.name):
                 status = Status.INACCURATE  # unconfirmed: no x either way
-        x, status = judge(problem, sol.x if usable else None, status, self.check_tol, info)
+        return status, usable
+
+    def _finish(self, ans: NativeAnswer, x: np.ndarray, status: Status, n: int, m: int,
+                info: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The solver's y and z_box when it found a solution (finite, right sizes)."""
+        sol = ans.raw
         y = finite_or_none(sol.y, m) if sol.found else None
         z = finite_or_none(sol.z_box, n) if sol.found else None
-        return StepSolution(
-            x=x, status=status, iterations=_iterations(self.solver_name, sol), y=y, z_box=z,
-            solve_ns=t1 - t0, setup_ns=0, info=info,
-        )
+        return y, z
 
 
 def _native_status(solver: str, sol: qpsolvers.Solution) -> str:
