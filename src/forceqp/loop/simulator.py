@@ -23,6 +23,7 @@ from ..plants.base import Plant
 from ..scenario import Scenario, load_scenario
 from ..scenario.build import build
 from ..solvers.base import Backend, StepSolution
+from ..solvers.residual import box_gap
 from .recorder import Recorder
 from .warmup import WARMUP_STEPS, warm_up
 
@@ -40,15 +41,6 @@ def _velocity_reading(dtheta, omega_prev):
         acc += dtheta[i] * dtheta[i]
         err = max(err, abs(dtheta[i] - omega_prev[i]))
     return np.sqrt(acc), err
-
-
-@njit(cache=True)
-def _violation(v, lo, hi):
-    """max(0, lo − v, v − hi)∞."""
-    out = 0.0
-    for i in range(v.shape[0]):
-        out = max(out, lo[i] - v[i], v[i] - hi[i])
-    return out
 
 
 def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: float, steps: int,
@@ -72,8 +64,8 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
         setup_ns += rec.setup_ns
         if trace is not None:
             qdot_norm, qdot_err = _velocity_reading(s.dtheta, omega_prev)
-            trace.record(k, s, omega, rec, _violation(s.theta, lim.theta_min, lim.theta_max),
-                         _violation(s.dtheta if measured else omega, lim.dtheta_min, lim.dtheta_max),
+            trace.record(k, s, omega, rec, box_gap(lim.theta_min, lim.theta_max, s.theta),
+                         box_gap(lim.dtheta_min, lim.dtheta_max, s.dtheta if measured else omega),
                          qdot_norm, qdot_err)
             trace.set_step_us(k, (time.perf_counter_ns() - t0) * 1e-3)
             if observer is not None:  # measurement, outside the timed step
