@@ -36,15 +36,8 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-DATA = Path(__file__).parent / "data"
+from sequences import DAQP_NATIVE, SCENARIOS, SEQUENCE_SECONDS, load_sequence
 
-#: Scenarios whose recorded QP sequences the solver-only benchmark replays: the chapter's five
-#: and two robots' (the 7-joint Panda, the 6-joint UR5e with its square 6×6 pose task).
-SCENARIOS: tuple[str, ...] = ("circle", "rhodonea", "fixed-points", "fixed-point-pjmi", "fixed-point-pjmi-neg",
-                             "panda-circle", "ur5e-circle")
-#: Length of each recorded sequence (s of closed loop with ``reference``, from t = 0: the
-#: approach with its infeasible steps, first contact and tracking).
-SEQUENCE_SECONDS = 3.0
 
 #: Backends benchmarked by default: every forceqp backend plus the fast qpsolvers paths.
 #: ``--bench-solvers all`` adds the rest of ``forceqp.solvers.available()`` (qpsolvers'
@@ -54,8 +47,6 @@ DEFAULT_SOLVERS: tuple[str, ...] = (
     "qpsolvers:daqp", "qpsolvers:quadprog", "qpsolvers:piqp", "qpsolvers:proxqp",
 )
 
-#: Name of the in-run yardstick (DAQP's own Python API, persistent warm-started model).
-DAQP_NATIVE = "daqp-native"
 
 
 @dataclass(frozen=True)
@@ -146,36 +137,10 @@ def record_result(request: pytest.FixtureRequest) -> Callable[..., None]:
 # recorded sequences
 
 
-def sequence_path(name: str) -> Path:
-    return DATA / f"{name}.npz"
-
-
-def ensure_sequence(name: str) -> Path:
-    """The recorded sequence of ``name`` (regenerated deterministically when missing).
-
-    The committed files were made by ``forceqp export NAME --duration 3 --out
-    benchmarks/data/NAME.npz`` (the reference backend in the loop). A deleted file is made
-    again the same way on first use.
-    """
-    path = sequence_path(name)
-    if not path.is_file():
-        from forceqp.bench.export import export_problems
-
-        export_problems(name, duration=SEQUENCE_SECONDS, out=path)
-    return path
-
-
 @pytest.fixture(scope="session")
 def sequences(bench_cfg: BenchConfig) -> dict[str, dict[str, np.ndarray]]:
     """Scenario → its recorded arrays (first ``seq_steps`` steps), loaded once per session."""
-    out = {}
-    for name in SCENARIOS:
-        with np.load(ensure_sequence(name)) as data:
-            K = min(bench_cfg.seq_steps, data["P"].shape[0])
-            seq = {k: np.array(data[k][:K]) for k in ("P", "q", "A", "b", "lb", "ub", "x", "status", "fallback")}
-            seq["dt"] = float(data["dt"])
-        out[name] = seq
-    return out
+    return {name: load_sequence(name, bench_cfg.seq_steps) for name in SCENARIOS}
 
 
 # ---------------------------------------------------------------------------------------

@@ -29,117 +29,12 @@ steps (≈ 1.4 % are infeasible) mixes two different jobs.
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
-from forceqp import solvers
 from forceqp.control.problem import StepProblemBuffer
 from forceqp.scenario import load_scenario
-from forceqp.solvers.base import StepSolution, Status
-
-DAQP_NATIVE = "daqp-native"
-DAQP_STATUS = {1: Status.OPTIMAL, 2: Status.OPTIMAL, -1: Status.INFEASIBLE, -2: Status.ITERATION_LIMIT}
-
-
-class DaqpNative:
-    """DAQP through its own API with a persistent, warm-started ``daqp.Model``.
-
-    The step QP (3.10) in DAQP's form: min ½xᵀHx + fᵀx s.t. blower ≤ [x; A x] ≤ bupper with
-    H = P, f = q, the first n bounds the box and the last m rows equalities (sense 5,
-    blower = bupper = b).
-    """
-
-    name = DAQP_NATIVE
-    is_qp_solver = True
-
-    def __init__(self) -> None:
-        import daqp
-
-        self._daqp = daqp
-        self._model = None
-        self._shape: tuple[int, int] | None = None
-
-    def reset(self) -> None:
-        self._model = None
-
-    def solve(self, problem) -> StepSolution:
-        n, m = problem.P.shape[0], problem.A.shape[0]
-        if self._model is None or self._shape != (n, m):
-            self._shape = (n, m)
-            self._bu = np.empty(n + m)
-            self._bl = np.empty(n + m)
-            self._sense = np.concatenate([np.zeros(n), np.full(m, 5)]).astype(np.int32)
-        bu, bl = self._bu, self._bl
-        bu[:n] = problem.ub
-        bu[n:] = problem.b
-        bl[:n] = problem.lb
-        bl[n:] = problem.b
-        t0 = time.perf_counter_ns()
-        setup = 0
-        try:
-            if self._model is None:
-                self._model = self._daqp.Model()
-                self._model.setup(np.array(problem.P, dtype=float), np.array(problem.q, dtype=float),
-                                  np.array(problem.A, dtype=float), bu, bl, self._sense)
-                setup = time.perf_counter_ns() - t0
-                t1 = time.perf_counter_ns()
-            else:
-                t1 = t0
-                self._model.update(A=problem.A, bupper=bu, blower=bl)
-            x, _, flag, info = self._model.solve()
-            t2 = time.perf_counter_ns()
-        except Exception as exc:  # pragma: no cover
-            self._model = None
-            return StepSolution(np.zeros(n), Status.ERROR, info={"error": repr(exc)})
-        return StepSolution(np.asarray(x, dtype=float), DAQP_STATUS.get(int(flag), Status.ERROR),
-                            iterations=int(info.get("iterations", 0)), solve_ns=t2 - t1, setup_ns=setup,
-                            info={"core_ns": float(info.get("solve_time", 0.0)) * 1e9})
-
-
-def make_backend(name: str, dt: float, epsilon: float):
-    """The backend ``name``, told the loop facts it declares as settings (``dt``, ``epsilon``)."""
-    if name == DAQP_NATIVE:
-        return DaqpNative()
-    keys = solvers.backend_class(name).SETTINGS
-    loop = {k: v for k, v in (("dt", dt), ("epsilon", epsilon)) if k in keys}
-    backend = solvers.make(name, **loop)
-    if not loop and hasattr(backend, "bind_loop"):  # the hook of the older Backend API
-        backend.bind_loop(dt, epsilon)
-    return backend
-
-
-def replay(backend, seq: dict, keep: bool = False) -> dict[str, np.ndarray]:
-    """Solve every step of ``seq`` in order on one reused problem; return timings and outputs."""
-    P, q, A, b, lb, ub = (seq[k] for k in ("P", "q", "A", "b", "lb", "ub"))
-    K, m, n = A.shape
-    buf = StepProblemBuffer(m, n)
-    pr = buf.problem
-    pr.P[:] = P[0]
-    pr.q[:] = q[0]
-    backend.reset()
-    solve_ns = np.empty(K, dtype=np.int64)
-    call_ns = np.empty(K, dtype=np.int64)
-    X = np.empty((K, n))
-    optimal = np.empty(K, dtype=bool)
-    core = np.zeros(K)
-    sols = [] if keep else None
-    clock = time.perf_counter_ns
-    for k in range(K):
-        buf.update(A[k], b[k], lb[k], ub[k])
-        t0 = clock()
-        sol = backend.solve(pr)
-        t1 = clock()
-        call_ns[k] = t1 - t0
-        solve_ns[k] = sol.solve_ns
-        X[k] = sol.x[:n]
-        optimal[k] = sol.status is Status.OPTIMAL
-        core[k] = sol.info.get("core_ns", 0.0) if sol.info else 0.0
-        if keep:
-            sols.append((None if sol.y is None else np.array(sol.y),
-                         None if sol.z_box is None else np.array(sol.z_box)))
-    return dict(solve_ns=solve_ns, call_ns=call_ns, x=X, optimal=optimal, sols=sols, core_ns=core)
-
+from sequences import DAQP_NATIVE, DaqpNative, make_backend, replay
 
 def test_replay(benchmark, replay_solver, scenario_name, sequences, bench_cfg, record_result):
     seq = sequences[scenario_name]
