@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 TIMING = {"solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
-          "deadline_misses"}
+          "period_us_median", "deadline_misses"}
 
 
 def differences(new: pd.DataFrame, old: pd.DataFrame, rtol: float, atol: float) -> list[tuple]:

@@ -215,7 +215,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
         print(result_table(res.rows))
         print(f"{len(res.rows)} cells in {res.out}/summary.csv ({res.ran} run, {res.skipped} reused) "
-              f"in {res.wall_s:.1f} s")
+              f"in {res.wall_s:.1f} s; closed loop {res.steps_per_s:,.0f} steps/s per worker")
     print(report)
     for label, msg in res.failed:
         print(f"{PROG}: cell {label} failed: {_one_line(msg)}", file=sys.stderr)
@@ -233,6 +233,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                           laws=args.laws)
     if not args.quiet:
         print(f"sweep: {res.ran} tasks run, {res.reused} reused, {time.monotonic() - t0:.1f} s; "
+              f"closed loop {res.steps_per_s:,.0f} steps/s per worker; "
               f"wrote {Path(args.out) / 'sweep.csv'} and {Path(args.out) / 'robustness.csv'}",
               file=sys.stderr)
     return 0

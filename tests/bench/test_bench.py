@@ -99,7 +99,7 @@ def test_parallel_jobs_give_the_same_rows(tmp_path):
     for cdir in _done_cells(tmp_path / "j2"):
         t1 = pd.read_csv(tmp_path / "j1" / cdir.relative_to(tmp_path / "j2") / "trace.csv")
         t2 = pd.read_csv(cdir / "trace.csv")
-        cols = [c for c in t1.columns if c not in ("solve_us", "step_us")]
+        cols = [c for c in t1.columns if c not in ("solve_us", "step_us", "period_us")]
         pd.testing.assert_frame_equal(t1[cols], t2[cols])
 
 
@@ -146,7 +146,7 @@ def test_bench_on_a_dask_scheduler_gives_the_rows_of_the_local_run(tmp_path, cap
     for s in solvers:
         t1 = pd.read_csv(tmp_path / "local" / "fixed-points" / s / "trace.csv")
         t2 = pd.read_csv(tmp_path / "dask" / "fixed-points" / s / "trace.csv")
-        cols = [c for c in t1.columns if c not in ("solve_us", "step_us")]
+        cols = [c for c in t1.columns if c not in ("solve_us", "step_us", "period_us")]
         pd.testing.assert_frame_equal(t1[cols], t2[cols])
 
 

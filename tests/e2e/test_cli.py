@@ -29,12 +29,12 @@ ISSUE_SUMMARY_COLUMNS = (
     "max_velocity_violation_rad_s, "
     "violation_steps, infeasible_steps, fallback_steps, failures, eq_residual_median, eq_residual_max, "
     "sol_err_median, sol_err_max, obj_gap_median, solve_us_median, solve_us_p99, solve_us_max, setup_us, "
-    "step_us_median, deadline_misses, peak_qdot_norm, qdot_track_err_max, kp_hat_final, kd_hat_final, "
+    "step_us_median, period_us_median, deadline_misses, peak_qdot_norm, qdot_track_err_max, kp_hat_final, kd_hat_final, "
     "lengths_err_final_m"
 ).split(", ")
-#: meta.json's keys, literally from the bench issue.
+#: meta.json's keys, literally from the bench issue, and the speed issue's throughput.
 ISSUE_META_KEYS = ["forceqp", "git_commit", "python", "packages", "cpu", "cores", "command", "started",
-                   "settings"]
+                   "settings", "throughput"]
 #: The kinematic-plant scenarios (every backend runs them to the end; on the physics plant
 #: pjmi's unbounded command makes the state run away: tests/test_mujoco_plant.py).
 SHIPPED = [s for s in shipped_scenarios() if load_scenario(s).plant.type == "kinematic"]
@@ -66,6 +66,7 @@ def _check_against_trace(row: pd.Series, trace: pd.DataFrame, n: int = 7) -> Non
     expect = {
         "steps": len(trace),
         "step_us_median": np.median(trace["step_us"]),
+        "period_us_median": np.median(trace["period_us"]),
         "solve_us_median": np.median(trace["solve_us"]),
         "solve_us_p99": np.percentile(trace["solve_us"], 99),
         "solve_us_max": np.max(trace["solve_us"]),
@@ -84,6 +85,8 @@ def _check_against_trace(row: pd.Series, trace: pd.DataFrame, n: int = 7) -> Non
     }
     for c, v in expect.items():
         assert row[c] == pytest.approx(float(v), rel=1e-9, abs=1e-12), c
+    # the period holds the step and the plant's step: never shorter than the step
+    assert (trace["period_us"] >= trace["step_us"]).all()
 
 
 def test_bench_every_shipped_scenario_with_three_backends(tmp_path, capsys):

@@ -199,5 +199,5 @@ def test_the_chapters_law_is_the_default_and_unchanged_in_forceqp_simulate():
     d = shipped("circle")
     d["duration"] = 0.3
     _, _, tr2 = run(d, "chapter")
-    cols = [c for c in tr.columns if c not in ("solve_us", "step_us")]
+    cols = [c for c in tr.columns if c not in ("solve_us", "step_us", "period_us")]
     assert tr[cols].equals(tr2[cols])

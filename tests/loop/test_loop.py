@@ -17,7 +17,7 @@ SPEC_COLUMNS = (
        "box_violation", "angle_violation", "velocity_violation",
        "qdot_norm", "qdot_track_err",  # issue 12: measured joint speed and its distance to ω
        "status", "fallback",
-       "adapt_skipped", "contact_state", "solve_us", "step_us"]
+       "adapt_skipped", "contact_state", "solve_us", "step_us", "period_us"]
 )
 
 
@@ -111,3 +111,21 @@ def test_measured_velocity_columns():
     assert mj["qdot_track_err"].max() > 1e-6
     wm = mj[[f"dtheta_{i}" for i in range(1, 8)]].to_numpy()
     assert not np.allclose(mj["qdot_norm"].to_numpy()[1:], np.linalg.norm(wm[:-1], axis=1))
+
+
+def test_period_adds_the_plants_step(monkeypatch):
+    """period_us = step_us + the plant's step: a plant whose step sleeps 2 ms shows it in the
+    period and not in the step."""
+    import time
+
+    sim = Simulation(load_scenario("circle").with_overrides(duration=0.02), "reference")
+    step = sim.plant.step
+
+    def slow_step(omega, dt):
+        time.sleep(0.002)
+        return step(omega, dt)
+
+    monkeypatch.setattr(sim.plant, "step", slow_step)
+    tr = sim.run()
+    extra = (tr["period_us"] - tr["step_us"]).to_numpy()
+    assert (extra >= 2000.0).all()

@@ -41,7 +41,7 @@ import numpy as np
 from . import io as fio
 from . import metrics, runner
 from ..errors import ForceQPError
-from .provenance import META_KEYS, build_meta, now_iso
+from .provenance import META_KEYS, build_meta, now_iso, throughput
 from ..scenario import load_scenario
 from .accuracy import AccuracyObserver
 from ..loop import Simulation
@@ -204,6 +204,8 @@ def simulate_cell(cell: Cell) -> dict[str, Any]:
         "diverged": bool(trace.attrs.get("diverged", False)),
         "setup_us": float(trace.attrs.get("setup_us", math.nan)),
         "wall_s": time.perf_counter() - t_start,
+        "steps": int(len(trace)),
+        "loop_s": float(np.nansum(trace["period_us"].to_numpy(float)) * 1e-6),
         "stats": _claim_stats(trace, info, e_t),
     }
     return {"trace": trace, "derived": derived, "row": row, "meta": meta}
@@ -243,6 +245,8 @@ class BenchResult:
     failed: list[tuple[str, str]]
     wall_s: float
     out: Path
+    #: closed-loop steps per second per worker over the cells (meta.json ``throughput``)
+    steps_per_s: float = math.nan
 
 
 def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequence[str],
@@ -342,18 +346,23 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
 
     rows = []
     settings: dict[str, Any] = {}
+    loops = []
     for (cell, _), task in zip(cells, tasks):
         doc = store.load(task)
         if doc is None:
             continue
         rows.append(metrics.read_summary(store.root / task.artifacts[1]).iloc[0].to_dict())
         settings[cell.label] = doc.get("settings", {})
+        loops.append((str(doc.get("scenario_info", {}).get("plant", "kinematic")), cell.solver,
+                      int(doc.get("steps", 0)), float(doc.get("loop_s", math.nan))))
     frame = metrics.summary_frame(rows)
     fio.write_csv(out / "summary.csv", frame, float_format="%r")
     cmd = command if command is not None else "forceqp bench"
-    fio.write_json(out / "meta.json", build_meta(cmd, started, settings))
+    rate = throughput(loops)
+    fio.write_json(out / "meta.json", build_meta(cmd, started, settings, rate))
     result = BenchResult(rows=rows, ran=len(todo), skipped=len(tasks) - len(todo), failed=failed,
-                         wall_s=time.perf_counter() - t0, out=out)
+                         wall_s=time.perf_counter() - t0, out=out,
+                         steps_per_s=math.nan if rate is None else rate["all"])
     if figures and rows:
 
         plots.plot_dir(out, jobs=jobs or 1)

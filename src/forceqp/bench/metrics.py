@@ -72,7 +72,7 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
     "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
     "violation_steps", "infeasible_steps", "fallback_steps", "failures",
     "eq_residual_median", "eq_residual_max", "sol_err_median", "sol_err_max", "obj_gap_median",
-    "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
+    "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median", "period_us_median",
     "deadline_misses", "peak_qdot_norm", "qdot_track_err_max", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
 )
 #: s after the first contact over which impact_peak_n is taken.
@@ -330,6 +330,7 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "solve_us_max": _max(solve_us),
         "setup_us": float(setup_us),
         "step_us_median": _median(step_us),
+        "period_us_median": _median(np.asarray(trace["period_us"], float)),
         "deadline_misses": int(np.count_nonzero(step_us > CRITERIA.deadline_us)),
         "peak_qdot_norm": qdot_peak,
         "qdot_track_err_max": track,

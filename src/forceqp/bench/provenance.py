@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import os
 import platform
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 from ..version import __version__
 
@@ -17,7 +18,7 @@ META_PACKAGES: tuple[str, ...] = ("numpy", "pin", "qpsolvers", "osqp", "proxsuit
                                   "quadprog", "piqp", "pandas", "cvxpy")
 #: The keys of meta.json, in order.
 META_KEYS: tuple[str, ...] = ("forceqp", "git_commit", "python", "packages", "cpu", "cores", "command",
-                              "started", "settings")
+                              "started", "settings", "throughput")
 
 
 def git_commit() -> str | None:
@@ -58,8 +59,10 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def build_meta(command: str, started: str, settings: Mapping[str, Any]) -> dict[str, Any]:
-    """meta.json content with exactly :data:`META_KEYS`."""
+def build_meta(command: str, started: str, settings: Mapping[str, Any],
+               throughput: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """meta.json content with exactly :data:`META_KEYS` (``throughput``: closed-loop steps per
+    second per worker, :func:`throughput`; None where nothing ran a loop)."""
 
     return {
         "forceqp": __version__,
@@ -71,7 +74,28 @@ def build_meta(command: str, started: str, settings: Mapping[str, Any]) -> dict[
         "command": command,
         "started": started,
         "settings": dict(settings),
+        "throughput": None if throughput is None else dict(throughput),
     }
+
+
+def throughput(runs: Iterable[tuple[str, str, int, float]]) -> dict[str, Any] | None:
+    """Closed-loop steps per second per worker from (plant, backend, steps, loop seconds) of
+    each run — the loop's own time (Σ ``period_us``: sense, control, record and the plant's
+    step), so the figure does not depend on how many workers ran side by side: ``all`` over
+    every run and ``by_plant_backend`` per ``plant/backend``."""
+    total_steps, total_s = 0, 0.0
+    groups: dict[str, list[float]] = {}
+    for plant, backend, steps, seconds in runs:
+        if steps > 0 and seconds > 0 and math.isfinite(seconds):
+            total_steps += steps
+            total_s += seconds
+            g = groups.setdefault(f"{plant}/{backend}", [0.0, 0.0])
+            g[0] += steps
+            g[1] += seconds
+    if not total_steps:
+        return None
+    return {"all": total_steps / total_s,
+            "by_plant_backend": {k: v[0] / v[1] for k, v in sorted(groups.items())}}
 
 
 def now_iso() -> str:

@@ -59,11 +59,12 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 import pandas as pd
 
+from . import io as fio
 from . import metrics, runner
 from .criteria import CRITERIA
 from ..errors import SettingError
 from .io import atomic_write_text, check_writable_target, ensure_dir
-from .provenance import cpu_model
+from .provenance import build_meta, cpu_model, now_iso, throughput
 from ..scenario import Scenario, load_scenario
 from .sampling import (DAMPING_RANGE, LENGTH_DELTA, NOISE_RANGE, PARAM_REL_DELTA, STIFFNESS_RANGE,
                        THETA0_DELTA)
@@ -92,7 +93,7 @@ SAMPLE_COLUMNS: tuple[str, ...] = sample_columns()
 
 #: Columns that measure time (they differ between runs and executors).
 TIMING_COLUMNS = ("setup_us", "solve_us_median", "solve_us_p99", "solve_us_max",
-                  "step_us_median", "deadline_misses", "wall_s")
+                  "step_us_median", "period_us_median", "deadline_misses", "wall_s", "loop_s")
 
 
 @dataclass(frozen=True)
@@ -234,6 +235,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         row["kp_err_rel_final"] = abs(kp - task.sample.stiffness) / task.sample.stiffness
         row["kd_err_rel_final"] = abs(kd - task.sample.damping) / task.sample.damping
         row["diverged"] = int(bool(trace.attrs.get("diverged", False)))
+        row["loop_s"] = float(np.nansum(trace["period_us"].to_numpy(float)) * 1e-6)
         row["error"] = ""
     except Exception as exc:  # a failed run is data, not a crash of the sweep
         row = error_row(task, f"{type(exc).__name__}: {exc}")
@@ -332,6 +334,7 @@ class SweepResult:
     robustness: Any     # pandas DataFrame (robustness.csv)
     ran: int            # tasks run in this call
     reused: int         # tasks taken from DIR/tasks/
+    steps_per_s: float = math.nan  # closed-loop steps per second per worker (meta.json throughput)
 
 
 def _int_arg(value: Any, name: str, low: int) -> int:
@@ -394,6 +397,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     ensure_dir(out / "tasks")
 
     t_start = time.monotonic()
+    started = now_iso()
     fp = sweep_fingerprint(sc, seed, profile, accuracy)
     store = runner.Store(out)
     tasks = [runner.Task(key=st.key, record=st.record, fingerprint=fp, spec=st, weight=sc.steps,
@@ -432,4 +436,9 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     atomic_write_text(out / "READING.md", reading(
         sweep, rob, command=command, scenario=sc.name, duration=sc.duration, wall_s=wall,
         machine=f"{cpu_model()}, {os.cpu_count()} cores" + (f", {jobs} jobs" if jobs else "")))
-    return SweepResult(sweep, rob, ran=len(todo), reused=len(tasks) - len(todo))
+    rate = throughput((str(sc.plant.type), str(r["solver"]), int(r.get("steps", 0) or 0),
+                       float(r.get("loop_s", math.nan))) for r in sweep.to_dict("records")
+                      if str(r.get("error", "") or "") in ("", "nan"))
+    fio.write_json(out / "meta.json", build_meta(command, started, {}, rate))
+    return SweepResult(sweep, rob, ran=len(todo), reused=len(tasks) - len(todo),
+                       steps_per_s=math.nan if rate is None else rate["all"])

@@ -27,7 +27,7 @@ def columns(n: int = 7, n_params: int = 4) -> tuple[str, ...]:
         + tuple(f"a_hat_{i}" for i in range(1, n_params + 1))
         + ("eq_residual", "box_violation", "angle_violation", "velocity_violation", "qdot_norm",
            "qdot_track_err", "status",
-           "fallback", "adapt_skipped", "contact_state", "solve_us", "step_us")
+           "fallback", "adapt_skipped", "contact_state", "solve_us", "step_us", "period_us")
     )
 
 
@@ -72,7 +72,7 @@ class Recorder:
         self._dest = np.array([col[c] for c in SCALAR_COLUMNS], dtype=np.int64)
         self._scalars = np.zeros(len(SCALAR_COLUMNS))
         self._o = (col["theta_1"], col["dtheta_1"], col["x"], col["x_d"], col["a_hat_1"])
-        self.step_us = col["step_us"]
+        self.step_us, self.period_us = col["step_us"], col["period_us"]
         self.rows = 0
 
     def record(self, k: int, s: Sensed, omega: np.ndarray, r: StepRecord, angle_violation: float,
@@ -95,6 +95,10 @@ class Recorder:
     def set_step_us(self, k: int, step_us: float) -> None:
         """The step time of row k (µs), measured after the row was written."""
         self.data[k, self.step_us] = step_us
+
+    def set_period_us(self, k: int, period_us: float) -> None:
+        """The whole period of row k (µs): the step and the plant's step, measured after it."""
+        self.data[k, self.period_us] = period_us
 
     def to_frame(self):
         """The trace as a DataFrame with exactly :attr:`columns` (pandas is imported here, at

@@ -48,8 +48,10 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
               progress: Callable[[int, int], None] | None = None,
               progress_every: int = 500) -> tuple[int, bool, int]:
     """Reset plant and controller at θ0 and run ``steps`` periods; return (steps run, diverged,
-    backend setup ns). Rows go to ``trace`` when given (``step_us`` is the time from the
-    reading to the recorded row: sensing, control, solve, check, record)."""
+    backend setup ns). Rows go to ``trace`` when given: ``step_us`` is the time from the
+    reading to the recorded row (sensing, control, solve, check, record), ``period_us`` the
+    whole period, the plant's step (MuJoCo's physics included) added; the observer and the
+    progress callback are outside both."""
     plant.reset(theta0)
     controller.reset(theta0)
     lim = controller.robot.limits
@@ -57,8 +59,9 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
     measured = plant.measures_velocity  # velocity_violation on the measured θ̇, else on ω
     omega_prev = np.zeros(controller.n)
     setup_ns = 0
+    clock = time.perf_counter_ns
     for k in range(steps):
-        t0 = time.perf_counter_ns()
+        t0 = clock()
         s = plant.sense()
         omega = controller.step(s)
         setup_ns += rec.setup_ns
@@ -67,13 +70,18 @@ def run_steps(controller: Controller, plant: Plant, theta0: np.ndarray, dt: floa
             trace.record(k, s, omega, rec, box_gap(lim.theta_min, lim.theta_max, s.theta),
                          box_gap(lim.dtheta_min, lim.dtheta_max, s.dtheta if measured else omega),
                          qdot_norm, qdot_err)
-            trace.set_step_us(k, (time.perf_counter_ns() - t0) * 1e-3)
+            t1 = clock()
+            trace.set_step_us(k, (t1 - t0) * 1e-3)
             if observer is not None:  # measurement, outside the timed step
                 observer(k, controller.problem, controller.solution, omega, rec.fell_back)
             if progress is not None and (k % progress_every == 0 or k == steps - 1):
                 progress(k + 1, steps)
+            t2 = clock()
         omega_prev[:] = omega
-        if not plant.step(omega, dt):
+        alive = plant.step(omega, dt)
+        if trace is not None:
+            trace.set_period_us(k, ((t1 - t0) + (clock() - t2)) * 1e-3)
+        if not alive:
             return k + 1, True, setup_ns
     return steps, False, setup_ns
 
