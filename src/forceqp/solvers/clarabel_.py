@@ -15,8 +15,11 @@ Data updating (looked up for clarabel 0.11: ``DefaultSolver.update(P=, q=, A=, b
 full nonzero-value vectors of the *same* sparsity pattern, allowed only with
 ``presolve_enable=False`` and ``input_sparse_dropzeros=False`` — checked with
 ``is_data_update_allowed()``): one ``DefaultSolver`` is built on the first solve and each step
-is ``update(q=, A=, b=)`` (and ``P=`` only when P changed). The solver is rebuilt only when the
-shape (n, m), the set of finite bounds (U, L), or P's pattern changes.
+is ``update(q=, A=, b=)`` (and ``P=`` only when P changed). P is its upper triangle on a
+fixed pattern (:class:`.native.UpperTriangle`: the diagonal for a diagonal P, else the full
+dense upper triangle, so a dense P that changes every step is one ``update(P=...)`` of its
+n(n + 1)/2 values). The solver is rebuilt only when the shape (n, m), the set of finite
+bounds (U, L) changes, or a diagonal pattern meets a non-diagonal P.
 
 Warm start: none. Clarabel 0.11 has no warm start of its iterates (an interior-point method
 restarts from its own initial point; the update saves the setup — equilibration structure,
@@ -63,7 +66,7 @@ import qpsolvers
 import scipy.sparse as sp
 
 from .base import Status
-from .native import NativeAnswer, NativeBackend
+from .native import NativeAnswer, NativeBackend, UpperTriangle
 from .output import finite_or_none
 
 
@@ -163,14 +166,8 @@ class ClarabelBackend(NativeBackend):
         self._d = np.zeros(m + kU + kL)
         self._fill(problem)
         C = sp.csc_matrix((self._Cx[valid], idx[valid], indptr), shape=(m + kU + kL, n))
-        Pd = np.asarray(problem.P, dtype=float)
-        mask = np.triu(Pd != 0.0) | np.eye(n, dtype=bool)
-        self._P_mask = mask
-        cols, rows = np.nonzero(mask.T)
-        self._P_rows, self._P_cols = rows, cols
-        P_indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
-        P = sp.csc_matrix((Pd[rows, cols], rows, P_indptr), shape=(n, n))
-        self._P_cache = Pd.copy()
+        self._P = UpperTriangle(problem.P)
+        P = self._P.csc()
         cones = []
         if m:
             cones.append(self._cl.ZeroConeT(m))
@@ -193,12 +190,10 @@ class ClarabelBackend(NativeBackend):
         t0 = time.perf_counter_ns()
         key = self._structure_key(problem, n, m)
         rebuild = self._solver is None or key != self._key or not self._updatable
-        P = np.asarray(problem.P, dtype=float)
-        P_changed = not rebuild and not np.array_equal(P, self._P_cache)
-        if P_changed:
-            off = np.triu(P)
-            off[self._P_mask] = 0.0
-            rebuild = bool(np.any(off))
+        P_changed = False
+        if not rebuild:
+            fit = self._P.refresh(problem.P)
+            rebuild, P_changed = fit < 0, fit > 0
         if rebuild:
             self._setup(problem, n, m, key)
             setup_ns = time.perf_counter_ns() - t0
@@ -207,8 +202,7 @@ class ClarabelBackend(NativeBackend):
             self._fill(problem)
             kw: dict[str, Any] = {}
             if P_changed:
-                kw["P"] = P[self._P_rows, self._P_cols]
-                self._P_cache = P.copy()
+                kw["P"] = self._P.values
             self._solver.update(q=np.array(problem.q, dtype=float), A=self._Cx[self._valid], b=self._d, **kw)
             info["update_ns"] = time.perf_counter_ns() - t0
         t1 = time.perf_counter_ns()

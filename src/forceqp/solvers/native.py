@@ -22,6 +22,9 @@ Every adapter answers a step problem (3.10) in the same order, written once in
 
 ``solve_ns`` is the native call's :attr:`NativeAnswer.solve_ns` plus ``info["update_ns"]`` (the
 data update, when the adapter records one): what a step costs the solver.
+
+:class:`UpperTriangle` is the one conversion of P for the solvers that read its upper triangle
+as CSC (OSQP, Clarabel): a fixed pattern chosen at setup and values refreshed in place.
 """
 
 from __future__ import annotations
@@ -32,9 +35,79 @@ from typing import Any, ClassVar
 import numpy as np
 import qpsolvers
 
+import scipy.sparse as sp
+from numba import njit
+
 from .base import Backend, Status, StepSolution
 from .check import check_step_problem, invalid_problem
 from .output import infeasible_or_inaccurate, judge
+
+
+@njit(cache=True)
+def _refresh_upper(P, rows, cols, values, diagonal):  # pragma: no cover - compiled
+    """−1 when ``diagonal`` and P has a nonzero off-diagonal entry (P leaves the pattern);
+    else values[k] ← P[rows[k], cols[k]] and 1 when any value changed, 0 when none did."""
+    n = P.shape[0]
+    if diagonal:
+        for i in range(n):
+            for j in range(n):
+                if i != j and P[i, j] != 0.0:
+                    return -1
+    changed = 0
+    for k in range(rows.shape[0]):
+        v = P[rows[k], cols[k]]
+        if v != values[k]:
+            values[k] = v
+            changed = 1
+    return changed
+
+
+@njit(cache=True)
+def copy_if_changed(src, dst) -> bool:  # pragma: no cover - compiled
+    """dst ← src (2-D, same shape) when they differ anywhere; True when they did. No allocation."""
+    changed = False
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            v = src[i, j]
+            if v != dst[i, j]:
+                dst[i, j] = v
+                changed = True
+    return changed
+
+
+class UpperTriangle:
+    """triu(P) as CSC on a fixed pattern, for solvers whose P is the upper triangle.
+
+    The pattern is chosen once, from the P given at setup: the diagonal when P is diagonal (the
+    chapter's P = 2I and its relaxed diag(2I, 2ρI)), else the full dense upper triangle
+    {(i, j): i ≤ j} in column-major order (n(n + 1)/2 structural entries, explicit zeros kept),
+    so a dense P that changes every step (e.g. the mass matrix M(θ)) never changes the
+    structure. :meth:`refresh` writes the new values into :attr:`values` in place (no
+    allocation) and says whether they changed — the vector the solver's update takes.
+    """
+
+    def __init__(self, P: np.ndarray) -> None:
+        n = P.shape[0]
+        self.n = n
+        self.diagonal = bool(np.count_nonzero(P - np.diag(np.diag(P))) == 0)
+        if self.diagonal:
+            self.rows = self.cols = np.arange(n, dtype=np.int64)
+        else:
+            cols, rows = np.nonzero(np.triu(np.ones((n, n), dtype=bool)).T)  # column-major
+            self.rows, self.cols = rows.astype(np.int64), cols.astype(np.int64)
+        self.indptr = np.concatenate(([0], np.cumsum(np.bincount(self.cols, minlength=n)))).astype(np.int64)
+        self.values = np.ascontiguousarray(P[self.rows, self.cols], dtype=float)
+        _refresh_upper(P, self.rows, self.cols, self.values, self.diagonal)  # compile at setup
+
+    def csc(self) -> sp.csc_matrix:
+        """triu(P) on the pattern (its own copy of the values)."""
+        return sp.csc_matrix((self.values.copy(), self.rows.copy(), self.indptr.copy()),
+                             shape=(self.n, self.n))
+
+    def refresh(self, P: np.ndarray) -> int:
+        """1: values changed (re-send :attr:`values`); 0: unchanged; −1: P no longer fits the
+        diagonal pattern (rebuild with a new :class:`UpperTriangle`)."""
+        return int(_refresh_upper(P, self.rows, self.cols, self.values, self.diagonal))
 
 
 @dataclass

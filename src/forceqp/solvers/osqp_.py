@@ -9,9 +9,12 @@ A = J(θ, â), b = ẋ̂_r; or the relaxed variant with x = [ω; δ]) is given t
 C is stored as CSC with a *dense* pattern for the A block (every entry of A is a structural
 nonzero, even when its value is 0) plus the identity, so its structure never changes and each
 step is ``update(Ax=..., q=..., l=..., u=...)`` on the one ``osqp.OSQP`` object built on the
-first solve. P's pattern is that of triu(P) at setup plus the diagonal; P is re-sent
-(``Px=``) only when it changed, and the object is rebuilt only when the shape (n, m) changes
-or P gains an entry outside that pattern.
+first solve. P is OSQP's upper triangle on a fixed pattern (:class:`.native.UpperTriangle`):
+the diagonal when P is diagonal at setup (the chapter's P = 2I, relaxed diag(2I, 2ρI)), else
+the full dense upper triangle, so a dense P that changes every step (the mass matrix) is one
+``update(Px=...)`` of its n(n + 1)/2 values. P is re-sent only when it changed, and the object
+is rebuilt only when the shape (n, m) changes or a diagonal pattern meets a non-diagonal P
+(then the dense pattern is set up, once).
 
 Warm start (``warm_start=True``): before each solve, ``warm_start(x, y)`` with the previous
 step's primal x and dual y, when that step ended ``optimal`` or ``inaccurate`` with its own
@@ -68,7 +71,7 @@ import qpsolvers
 import scipy.sparse as sp
 
 from .base import Status
-from .native import NativeAnswer, NativeBackend
+from .native import NativeAnswer, NativeBackend, UpperTriangle
 from .output import finite_or_none
 
 _INF = 1e30
@@ -158,14 +161,8 @@ class OSQPBackend(NativeBackend):
         import osqp
 
         self._shape = (n, m)
-        Pd = np.asarray(problem.P, dtype=float)
-        mask = np.triu(Pd != 0.0) | np.eye(n, dtype=bool)
-        self._P_mask = mask
-        cols, rows = np.nonzero(mask.T)  # column-major order of triu(P)
-        self._P_rows, self._P_cols = rows, cols
-        P_indptr = np.concatenate(([0], np.cumsum(np.bincount(cols, minlength=n))))
-        P = sp.csc_matrix((Pd[rows, cols], rows, P_indptr), shape=(n, n))
-        self._P_cache = Pd.copy()
+        self._P = UpperTriangle(problem.P)
+        P = self._P.csc()
         # C = [A; I] with a dense A block: column j holds rows 0..m-1 (A[:, j]) and m + j (1).
         self._Cx = np.ones((n, m + 1))
         self._l = np.full(n + m, -_INF)
@@ -182,12 +179,6 @@ class OSQPBackend(NativeBackend):
         self._solver = solver
         self.reset()
 
-    def _P_fits(self, P: np.ndarray) -> bool:
-        """True when P's upper triangle lies inside the pattern built at setup."""
-        off = np.triu(P)
-        off[self._P_mask] = 0.0
-        return not np.any(off)
-
     # -- solve -------------------------------------------------------------------------
 
     def _drop(self) -> None:
@@ -199,10 +190,10 @@ class OSQPBackend(NativeBackend):
         setup_ns = 0
         t0 = time.perf_counter_ns()
         rebuild = self._solver is None or self._shape != (n, m)
-        P = np.asarray(problem.P, dtype=float)
-        P_changed = not rebuild and not np.array_equal(P, self._P_cache)
-        if P_changed and not self._P_fits(P):
-            rebuild = True
+        P_changed = False
+        if not rebuild:
+            fit = self._P.refresh(problem.P)
+            rebuild, P_changed = fit < 0, fit > 0
         if rebuild:
             self._setup(problem, n, m)
             setup_ns = time.perf_counter_ns() - t0
@@ -211,8 +202,7 @@ class OSQPBackend(NativeBackend):
             self._fill(problem)
             kw: dict[str, Any] = {}
             if P_changed:
-                kw["Px"] = P[self._P_rows, self._P_cols]
-                self._P_cache = P.copy()
+                kw["Px"] = self._P.values
             self._solver.update(Ax=self._Cx.ravel(), q=self._q, l=self._l, u=self._u, **kw)
         if self.settings["warm_start"]:
             if self._x_prev is not None:

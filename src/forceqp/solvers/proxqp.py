@@ -10,7 +10,8 @@ ProxQP model with box constraints:
 ±inf bounds (the relaxed problem's δ) are handed to proxsuite as they are: its box handling
 treats infinite bounds as absent. The QP object is built and ``init``-ed on the first solve
 (rebuilt only when (n, m) changes); every later step is ``update(H?, g, A, b, l_box, u_box)``
-(H only when it changed).
+with H = P, dense, copied into the backend's own buffer and passed only when it changed (a
+dense P that changes every step, the mass matrix, is passed every step).
 
 Warm start (``warm_start=True``): ``initial_guess = WARM_START_WITH_PREVIOUS_RESULT``, set
 once before ``init`` (the previous step's primal x, duals y and box duals, kept inside the
@@ -77,7 +78,7 @@ import numpy as np
 import qpsolvers
 
 from .base import Status
-from .native import NativeAnswer, NativeBackend
+from .native import NativeAnswer, NativeBackend, copy_if_changed
 from .output import finite_or_none
 
 
@@ -144,6 +145,7 @@ class ProxQPBackend(NativeBackend):
             IG.WARM_START_WITH_PREVIOUS_RESULT if s["warm_start"] else IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
         )
         self._H = np.array(problem.P, dtype=float)
+        copy_if_changed(problem.P, self._H)  # compile at setup
         A = problem.A if m else np.zeros((0, n))
         b = problem.b if m else np.zeros(0)
         qp.init(self._H, problem.q, A, b, None, None, None, problem.lb, problem.ub)
@@ -167,11 +169,7 @@ class ProxQPBackend(NativeBackend):
             setup_ns += time.perf_counter_ns() - t0
             info["rebuilt"] = True
         else:
-            H = None
-            P = np.asarray(problem.P, dtype=float)
-            if not np.array_equal(P, self._H):
-                self._H = P.copy()
-                H = self._H
+            H = self._H if copy_if_changed(problem.P, self._H) else None
             A = problem.A if m else None
             b = problem.b if m else None
             self._qp.update(H, problem.q, A, b, None, None, None, problem.lb, problem.ub)
