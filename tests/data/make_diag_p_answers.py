@@ -1,6 +1,7 @@
-"""Writes tests/data/diag_p_answers.npz: the native QP backends' answers on P = 2I, q = 0 step
+"""Writes tests/data/diag_p_answers.npz: the native QP backends' (and pjmi's) answers on P = 2I, q = 0 step
 problems (and their relaxed variant), as computed by the code BEFORE dense P was supported
-(commit 23b2a3b). tests/test_dense_qp.py asserts today's code gives the same answers.
+(commit 23b2a3b). tests/test_dense_qp.py and tests/test_pjmi_general.py assert today's code
+gives the same answers.
 
     git archive 23b2a3b src | tar -x -C /tmp/old
     PYTHONPATH=/tmp/old/src python tests/data/make_diag_p_answers.py tests/data/diag_p_answers.npz
@@ -21,7 +22,7 @@ from forceqp.problem import step_problem
 from forceqp.testing import random_feasible_problem
 
 BACKENDS = ["osqp", "proxqp", "clarabel"] + ["qpsolvers:" + s for s in
-                                             ("clarabel", "daqp", "highs", "osqp", "piqp", "proxqp", "quadprog")]
+                                             ("clarabel", "daqp", "highs", "osqp", "piqp", "proxqp", "quadprog")] + ["pjmi", "pjmi-clip"]
 
 
 def problems():

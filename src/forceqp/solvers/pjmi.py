@@ -1,39 +1,48 @@
-"""The chapter's baseline (§3.4.2): the pseudo-inverse Jacobian method (PJMI).
+"""The chapter's baseline (§3.4.2): the pseudo-inverse Jacobian method (PJMI), and its weighted
+form, the classical baseline for every objective of the step problem.
 
     ω = Ĵ⁺ ẋ̂_r                                                        (§3.4.2)
 
 the minimum-norm solution of the equality (3.10b), the joint-velocity box (3.10d) ignored.
-For the general step problem ``min ½ xᵀPx + qᵀx  s.t.  Ax = b`` with P = diag(p), p > 0,
-this is the equality-constrained optimum, the P-weighted minimum-norm solution around the
-unconstrained minimiser x₀ = −P⁻¹q:
+For the general step problem without its box,
 
-    x = x₀ + P^{-1/2} B⁺ (b − A x₀),      B = A P^{-1/2}
+    min ½ ωᵀWω + qᵀω   s.t.   J ω = b          (W = P symmetric positive definite),
 
-(for P = 2I, q = 0 this is Ĵ⁺b; the scale of P cancels, so D^{-1/2}(AD^{-1/2})⁺b with D = P/2
-is the same vector). B⁺ comes from the SVD B = U S Vᵀ with singular values
-s_i ≤ ``rcond``·s_max (default 1e-12) treated as zero — numpy.linalg.pinv's rule with a
-slightly larger cut-off (numpy uses 1e-15), so a rank-deficient Ĵ (a zero row, two equal rows)
-gives the least-squares minimum-norm answer instead of round-off noise amplified by 1e15.
-Near a singularity the pseudo-inverse is legitimately large: that is the finding the chapter
-shows (PJMI breaks the joint limits), so nothing else is damped.
+the KKT system Wω + q + Jᵀy = 0, Jω = b gives the weighted pseudo-inverse with the linear term
+through the null space,
 
-The equality multipliers of that equality-only QP (``P x + q + Aᵀ y = 0``) are
-y = −U S⁻² Uᵀ (b − A x₀) (returned as ``y``; no box multipliers).
+    ω = −W⁻¹q + W⁻¹Jᵀ (J W⁻¹ Jᵀ)⁻¹ (b + J W⁻¹ q),   y = −(J W⁻¹ Jᵀ)⁻¹ (b + J W⁻¹ q),
+
+which is what the backends compute, in the factored form that also covers a rank-deficient J:
+with W = L Lᵀ (L = diag(√p) for a diagonal W = diag(p); the Cholesky factor for a dense W),
+ω₀ = −W⁻¹q the unconstrained minimiser and B = J L⁻ᵀ (so B Bᵀ = J W⁻¹ Jᵀ),
+
+    ω = ω₀ + L⁻ᵀ B⁺ (b − J ω₀),      y = −U S⁻² Uᵀ (b − J ω₀)      (B = U S Vᵀ),
+
+the W-weighted minimum-norm correction of ω₀ onto Jω = b. For P = 2I, q = 0 this is Ĵ⁺b (the
+scale of W cancels). A diagonal P takes the diagonal code path (L = diag(√p), no factorisation:
+the answers of the chapter's P = 2I, q = 0 unchanged), a dense P the Cholesky path.
+B⁺ comes from the SVD B = U S Vᵀ with singular values s_i ≤ ``rcond``·s_max (default 1e-12)
+treated as zero — numpy.linalg.pinv's rule with a slightly larger cut-off (numpy uses 1e-15),
+so a rank-deficient Ĵ (a zero row, two equal rows) gives the least-squares minimum-norm answer
+instead of round-off noise amplified by 1e15. Near a singularity the pseudo-inverse is
+legitimately large: that is the finding the chapter shows (PJMI breaks the joint limits), so
+nothing else is damped. ``y`` is returned (no box multipliers).
 
 Backends (both ``is_qp_solver = False``; the loop applies them as they are):
 
 - ``pjmi`` (:class:`PJMIBackend`): the formula above. Status ``optimal`` when the box is
-  satisfied and ‖Ax − b‖∞ ≤ check_tol (then x is also the optimum of (3.10)), else
+  satisfied and ‖Jω − b‖∞ ≤ check_tol (then ω is also the optimum of (3.10)), else
   ``inaccurate`` — the box is ignored, and the status reports the violation honestly
   (``info["box_violation"]``, ``info["eq_residual"]``).
 - ``pjmi-clip`` (:class:`PJMIClipBackend`): the same, then clipped to [lb, ub]. The box holds by
   construction; clipping breaks the equality, so the status is ``optimal`` only when the
-  clipped x still satisfies Ax = b to check_tol.
+  clipped ω still satisfies Jω = b to check_tol.
 
 Neither raises: a problem that breaks the step-problem contract
-(:func:`forceqp.solvers.check.check_step_problem`: types, shapes, a non-diagonal or
-non-positive P, non-finite data, NaN bounds, lb > ub) or an SVD failure gives status ``error``
-with x = 0 and ``info["error"]`` (:func:`~forceqp.solvers.check.invalid_problem`).
+(:func:`forceqp.solvers.check.check_step_problem`: types, shapes, a P that is not symmetric
+positive definite, non-finite data, NaN bounds, lb > ub) or an SVD failure gives status
+``error`` with x = 0 and ``info["error"]`` (:func:`~forceqp.solvers.check.invalid_problem`).
 """
 
 from __future__ import annotations
@@ -52,26 +61,23 @@ from .check import VALUE_MESSAGES, invalid_problem, residuals, structure_defect,
 
 #: Kernel outcome beyond check.value_defect's codes (1..5), and the messages of all errors.
 _NOT_FINITE = 16
-_DENSE_P = 17
 _ERRORS: dict[int, str] = {code: msg for code, msg in enumerate(VALUE_MESSAGES) if msg}
 _ERRORS[_NOT_FINITE] = "pseudo-inverse solution is not finite"
-_ERRORS[_DENSE_P] = "pjmi: a non-diagonal P is not supported yet"
 
 
 @njit(cache=True)
-def _pjmi(P, q, A, b, lb, ub, rcond, clip, x, y, sinv, x0, rhs, out):  # pragma: no cover
-    """The value check of the step problem, then x = x₀ + P^{-1/2} B⁺ (b − A x₀) (clipped to
+def _pjmi(P, q, A, b, lb, ub, rcond, clip, x, y, sinv, x0, rhs, L, out):  # pragma: no cover
+    """The value check of the step problem, then x = x₀ + L⁻ᵀ B⁺ (b − A x₀) (clipped to
     [lb, ub] if ``clip``), y = −U S⁻² Uᵀ (b − A x₀); out = [‖Ax − b‖∞, box violation].
     Returns 0, a value defect (1..5) or _NOT_FINITE."""
     code = value_defect(P, q, A, b, lb, ub)
     if code != 0:
         return code
+    if _is_diagonal(P):
+        _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs)
+    else:
+        _pinv_solve_dense(P, q, A, b, rcond, x, y, sinv, x0, rhs, L)
     n = x.shape[0]
-    for i in range(n):
-        for j in range(n):
-            if i != j and P[i, j] != 0.0:
-                return _DENSE_P
-    _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs)
     for i in range(n):
         if not math.isfinite(x[i]):
             return _NOT_FINITE
@@ -123,8 +129,91 @@ def _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs):  # pragma: no cover - c
                 y[k] -= U[k, j] * c
 
 
+@njit(cache=True)
+def _is_diagonal(P):  # pragma: no cover - compiled
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if i != j and P[i, j] != 0.0:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _pinv_solve_dense(P, q, A, b, rcond, x, y, du, x0, rhs, L):  # pragma: no cover - compiled
+    """Dense symmetric positive-definite P: P = L Lᵀ (Cholesky, upper triangle read; P passed
+    :func:`~forceqp.solvers.check.value_defect`, so every pivot is positive), x₀ = −P⁻¹q,
+    B = A L⁻ᵀ, x = x₀ + L⁻ᵀ B⁺ (b − A x₀), y = −U S⁻² Uᵀ (b − A x₀) (du, x0, rhs, L: work)."""
+    n = P.shape[0]
+    m = A.shape[0]
+    for k in range(n):
+        s = P[k, k]
+        for j in range(k):
+            s -= L[k, j] * L[k, j]
+        r = np.sqrt(s)
+        L[k, k] = r
+        for i in range(k + 1, n):
+            t = P[k, i]
+            for j in range(k):
+                t -= L[i, j] * L[k, j]
+            L[i, k] = t / r
+    # x₀ = −L⁻ᵀ L⁻¹ q: forward L w = −q (w in du), backward Lᵀ x₀ = w
+    for i in range(n):
+        t = -q[i]
+        for j in range(i):
+            t -= L[i, j] * du[j]
+        du[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = du[i]
+        for j in range(i + 1, n):
+            t -= L[j, i] * x0[j]
+        x0[i] = t / L[i, i]
+    for i in range(n):
+        x[i] = x0[i]
+        du[i] = 0.0
+    for k in range(m):
+        y[k] = 0.0
+    if m == 0:
+        return
+    # B = A L⁻ᵀ: row k solves L Bₖᵀ = Aₖᵀ (forward substitution)
+    B = np.empty((m, n))
+    for k in range(m):
+        s = b[k]
+        for i in range(n):
+            t = A[k, i]
+            for j in range(i):
+                t -= L[i, j] * B[k, j]
+            B[k, i] = t / L[i, i]
+            s -= A[k, i] * x0[i]
+        rhs[k] = s
+    U, S, Vt = np.linalg.svd(B, full_matrices=False)
+    r = S.shape[0]
+    smax = S[0] if r > 0 else 0.0
+    cut = rcond * smax
+    for j in range(r):
+        if S[j] > cut and S[j] > 0.0:
+            c = 0.0
+            for k in range(m):
+                c += U[k, j] * rhs[k]
+            c /= S[j]
+            for i in range(n):
+                du[i] += Vt[j, i] * c
+            c /= S[j]
+            for k in range(m):
+                y[k] -= U[k, j] * c
+    # x = x₀ + L⁻ᵀ du: backward Lᵀ v = du (v overwrites du from the bottom up)
+    for i in range(n - 1, -1, -1):
+        t = du[i]
+        for j in range(i + 1, n):
+            t -= L[j, i] * du[j]
+        du[i] = t / L[i, i]
+    for i in range(n):
+        x[i] += du[i]
+
+
 class PJMIBackend(Backend):
-    """ω = Ĵ⁺ẋ̂_r (weighted minimum-norm solution of Ax = b, box ignored); see the module doc.
+    """ω = Ĵ⁺ẋ̂_r, in general ω = ω₀ + L⁻ᵀ(J L⁻ᵀ)⁺(b − Jω₀) (the W-weighted minimum-norm
+    solution of Jω = b around ω₀ = −W⁻¹q, box ignored); see the module docstring.
 
     Settings: ``rcond`` (1e-12): relative singular-value cut-off of the pseudo-inverse.
     """
@@ -147,6 +236,7 @@ class PJMIBackend(Backend):
         self._sinv = np.zeros(n)
         self._x0 = np.zeros(n)
         self._rhs = np.zeros(m)
+        self._L = np.zeros((n, n))
         self._out = np.zeros(2)
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
@@ -162,7 +252,7 @@ class PJMIBackend(Backend):
             self._allocate(n, m)
             try:  # compile / load the kernel outside the timed call
                 _pjmi(P, q, A, b, lb, ub, self._rcond, self.clip, np.empty(n), np.empty(m),
-                      self._sinv, self._x0, self._rhs, self._out)
+                      self._sinv, self._x0, self._rhs, self._L, self._out)
             except Exception:  # noqa: BLE001 - reported by the timed call below
                 pass
             setup_ns = time.perf_counter_ns() - t0
@@ -172,7 +262,7 @@ class PJMIBackend(Backend):
         try:
             t1 = time.perf_counter_ns()
             code = _pjmi(P, q, A, b, lb, ub, self._rcond, self.clip, x, y, self._sinv, self._x0,
-                         self._rhs, out)
+                         self._rhs, self._L, out)
             solve_ns = time.perf_counter_ns() - t1
         except Exception as exc:  # noqa: BLE001 - e.g. SVD did not converge
             return invalid_problem(problem, f"pjmi failed: {exc}")
@@ -189,7 +279,7 @@ class PJMIBackend(Backend):
 
 
 class PJMIClipBackend(PJMIBackend):
-    """PJMI clipped to the box afterwards: x = clip(Ĵ⁺ẋ̂_r, lb, ub) (breaks the equality)."""
+    """PJMI clipped to the box afterwards: x = clip(ω_PJMI, lb, ub) (breaks the equality)."""
 
     name = "pjmi-clip"
     clip = True
