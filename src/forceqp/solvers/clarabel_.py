@@ -1,6 +1,7 @@
 """Clarabel (interior point) on its native API, persistent with data updates: ``clarabel``.
 
-The step problem (3.10) ``min ½ xᵀPx + qᵀx  s.t.  A x = b,  lb ≤ x ≤ ub`` (P = 2I,
+The step problem (3.10) ``min ½ xᵀPx + qᵀx  s.t.  A x = b,  lb ≤ x ≤ ub`` (the chapter's
+P = 2I, q = 0, or any symmetric positive-definite P, dense, and q of another objective;
 A = J(θ, â), b = ẋ̂_r; or the relaxed variant with x = [ω; δ]) in Clarabel's conic form
 ``min ½ xᵀPx + qᵀx  s.t.  C x + s = d,  s ∈ K``:
 

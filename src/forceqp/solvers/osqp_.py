@@ -1,6 +1,7 @@
 """OSQP (ADMM) on its native API, persistent and warm-started: backend ``osqp``.
 
-The step problem (3.10) ``min ½ xᵀPx + qᵀx  s.t.  A x = b,  lb ≤ x ≤ ub`` (P = 2I,
+The step problem (3.10) ``min ½ xᵀPx + qᵀx  s.t.  A x = b,  lb ≤ x ≤ ub`` (the chapter's
+P = 2I, q = 0, or any symmetric positive-definite P, dense, and q of another objective;
 A = J(θ, â), b = ẋ̂_r; or the relaxed variant with x = [ω; δ]) is given to OSQP in its form
 ``l ≤ C x ≤ u`` with
 

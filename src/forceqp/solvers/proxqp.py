@@ -1,6 +1,7 @@
 """ProxQP (proxsuite, dense) on its native API, persistent and warm-started: backend ``proxqp``.
 
-The step problem (3.10) ``min ½ xᵀPx + qᵀx  s.t.  A x = b,  lb ≤ x ≤ ub`` (P = 2I,
+The step problem (3.10) ``min ½ xᵀPx + qᵀx  s.t.  A x = b,  lb ≤ x ≤ ub`` (the chapter's
+P = 2I, q = 0, or any symmetric positive-definite P, dense, and q of another objective;
 A = J(θ, â), b = ẋ̂_r; or the relaxed variant with x = [ω; δ]) maps one to one onto a dense
 ProxQP model with box constraints:
 

@@ -2,7 +2,8 @@
 
 Each step calls ``qpsolvers.solve_problem(problem, solver=<solver>, **kwargs)`` on the step
 problem (3.10) (or its relaxed variant), i.e. ``min ½ xᵀPx + qᵀx  s.t.  A x = b,
-lb ≤ x ≤ ub`` with P = 2I, A = J(θ, â), b = ẋ̂_r. There is **no persistence** on this path:
+lb ≤ x ≤ ub`` with P = 2I, q = 0 (the chapter's) or any symmetric positive-definite P, dense,
+and q (P and q passed as they are), A = J(θ, â), b = ẋ̂_r. There is **no persistence** on this path:
 qpsolvers converts the problem and builds a fresh native solver object on every call, and
 nothing is warm-started (most of its solvers ignore ``initvals``). That per-call overhead is
 the point of comparison with the native backends (:mod:`.osqp_`, :mod:`.proxqp`,
