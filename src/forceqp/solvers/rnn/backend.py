@@ -5,7 +5,11 @@ Both validate each problem with :func:`forceqp.solvers.check.check_step_problem`
 structural part here, the value part compiled into their kernels) and answer a rejected one
 with :func:`~forceqp.solvers.check.invalid_problem` (status ``error``, x = 0, state untouched).
 They keep (x, λ) between steps (λ in the chapter's scaling; the returned duals are y = 2λ and
-z_box = −(P x + q + Aᵀy), :mod:`~forceqp.solvers.rnn.network`).
+z_box = −(P x + q + Aᵀy), :mod:`~forceqp.solvers.rnn.network`). A diagonal P runs the
+chapter's network (*), any other (symmetric positive definite, dense) P the projection network
+(**) of :mod:`~forceqp.solvers.rnn.network`, whose equilibrium is the same KKT point. The
+state, the settings and the outputs live in one workspace array
+(:mod:`~forceqp.solvers.rnn.workspace`), the kernel's one argument besides the problem.
 
 What the network needs from the loop — the control period dt and its time constant ε — are
 settings, given once to the constructor (the loop passes its own when the class declares
@@ -37,7 +41,23 @@ from .network import (
     STATE_NOT_FINITE,
     STATIONARITY,
 )
-from .workspace import Workspace
+from .workspace import (
+    CHECK_EVERY,
+    CLAMP,
+    DENSE,
+    DTAU,
+    H_OVER_EPS as _H_OVER_EPS_FIELD,
+    ITERATIONS,
+    LEAK,
+    MAX_SUB,
+    METHOD,
+    NSUB,
+    PRECOND,
+    PROJECT_STATE,
+    TOL,
+    Workspace,
+    make_workspace,
+)
 
 #: Default sub-step as a fraction of ε: h = ε/80, i.e. ⌈80·dt/ε⌉ sub-steps per period (why:
 #: README, "Decisions", RNN; tests/test_closed_loop_backends.py checks the closed loop's
@@ -53,9 +73,10 @@ _CONVERGED_STATUS = {OK: Status.OPTIMAL, ITERATION_LIMIT: Status.ITERATION_LIMIT
                      INFEASIBLE: Status.INFEASIBLE}
 
 
-def _info(out: np.ndarray) -> dict[str, float]:
-    return {"eq_residual": float(out[EQ_RESIDUAL]), "box_violation": float(out[BOX_VIOLATION]),
-            "stationarity": float(out[STATIONARITY]), "lambda_inf": float(out[LAMBDA_INF])}
+def _info(rec: list[float]) -> dict[str, Any]:
+    return {"eq_residual": rec[EQ_RESIDUAL], "box_violation": rec[BOX_VIOLATION],
+            "stationarity": rec[STATIONARITY], "lambda_inf": rec[LAMBDA_INF],
+            "network": "dense" if rec[DENSE] else "chapter"}
 
 
 class _NetworkBackend(Backend):
@@ -66,26 +87,29 @@ class _NetworkBackend(Backend):
     def __init__(self, profile: str = "default", **settings: Any) -> None:
         super().__init__(profile, **settings)
         self._shape = (-1, -1)
-        self._x = np.zeros(0)
-        self._lam = np.zeros(0)
+        self._ws: Workspace = make_workspace(0, 0)
         self._omega0: np.ndarray | None = None
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the current state (x, λ) (λ in the chapter's scaling; y = 2λ)."""
-        return self._x.copy(), self._lam.copy()
+        return self._ws.x.copy(), self._ws.lam.copy()
 
     def reset(self) -> None:
         """Return the state to x = 0, λ = 0 (the start of a run)."""
         self._omega0 = None
-        self._x[:] = 0.0
-        self._lam[:] = 0.0
+        self._ws.x[:] = 0.0
+        self._ws.lam[:] = 0.0
 
     def _load_initial_state(self) -> None:
-        self._x[:] = 0.0
-        self._lam[:] = 0.0
+        x = self._ws.x
+        x[:] = 0.0
+        self._ws.lam[:] = 0.0
         if self._omega0 is not None:
-            k = min(self._omega0.size, self._x.size)
-            self._x[:k] = self._omega0[:k]
+            k = min(self._omega0.size, x.size)
+            x[:k] = self._omega0[:k]
+
+    def _write_settings(self, rec: np.ndarray) -> None:  # pragma: no cover
+        raise NotImplementedError
 
     def _prepare(self, problem: qpsolvers.Problem) -> tuple[str | None, int]:
         """The structural defect of ``problem`` (or None) and the setup time (ns) spent on
@@ -101,9 +125,8 @@ class _NetworkBackend(Backend):
         t0 = time.perf_counter_ns()
         n, m = shape
         self._shape = shape
-        self._ws = Workspace(n, m)
-        self._x = np.zeros(n)
-        self._lam = np.zeros(m)
+        self._ws = make_workspace(n, m)
+        self._write_settings(self._ws.record)
         self._load_initial_state()
         self._warm_kernel(problem)
         return None, time.perf_counter_ns() - t0
@@ -204,29 +227,36 @@ class RNNBackend(_NetworkBackend):
         ws = self._ws
         t1 = time.perf_counter_ns()
         code = run_period(problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub,
-                          self._x, self._lam, self.substeps, self.h_over_eps, self._method,
-                          self._leak, self._clamp, self._project_state,
-                          ws.vn, ws.vm, ws.y, ws.z, ws.out)
+                          ws.work)
         solve_ns = time.perf_counter_ns() - t1
         if code != OK:
             if code == STATE_NOT_FINITE:
                 self.reset()
             return invalid_problem(problem, _ERRORS[code])
-        out = ws.out
+        rec = ws.record.tolist()
         tol = self.check_tol
-        ok = out[EQ_RESIDUAL] <= tol and out[BOX_VIOLATION] <= tol
+        ok = rec[EQ_RESIDUAL] <= tol and rec[BOX_VIOLATION] <= tol
         return StepSolution(
-            x=self._x.copy(), status=Status.OPTIMAL if ok else Status.INACCURATE,
+            x=ws.x.copy(), status=Status.OPTIMAL if ok else Status.INACCURATE,
             iterations=self.substeps, y=ws.y.copy(), z_box=ws.z.copy(),
-            solve_ns=solve_ns, setup_ns=setup_ns, info=_info(out),
+            solve_ns=solve_ns, setup_ns=setup_ns, info=_info(rec),
         )
 
+    def _write_settings(self, rec: np.ndarray) -> None:
+        rec[NSUB] = self.substeps
+        rec[_H_OVER_EPS_FIELD] = self.h_over_eps
+        rec[METHOD] = self._method
+        rec[LEAK] = self._leak
+        rec[CLAMP] = self._clamp
+        rec[PROJECT_STATE] = float(self._project_state)
+
     def _warm_kernel(self, problem: qpsolvers.Problem) -> None:
-        """Compile / load the kernel for these argument types: 0 sub-steps on scratch arrays."""
-        ws = self._ws.scratch()
-        run_period(problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub,
-                   self._x.copy(), self._lam.copy(), 0, self.h_over_eps, self._method, 0.0,
-                   math.inf, self._project_state, ws.vn, ws.vm, ws.y, ws.z, ws.out)
+        """Compile / load the kernel for these argument types: 0 sub-steps on a scratch
+        workspace."""
+        ws = make_workspace(*self._shape)
+        self._write_settings(ws.record)
+        ws.record[NSUB] = 0
+        run_period(problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub, ws.work)
 
 
 class RNNConvergedBackend(_NetworkBackend):
@@ -272,34 +302,43 @@ class RNNConvergedBackend(_NetworkBackend):
         defect, setup_ns = self._prepare(problem)
         if defect is not None:
             return invalid_problem(problem, defect)
-        s, ws = self.settings, self._ws
-        x, lam = self._x, self._lam
-        if not s["warm_start"]:
-            x[:] = 0.0
-            lam[:] = 0.0
+        ws = self._ws
+        if not self.settings["warm_start"]:
+            ws.x[:] = 0.0
+            ws.lam[:] = 0.0
         t1 = time.perf_counter_ns()
         code = converge(problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub,
-                        x, lam, s["max_substeps"], s["pseudo_step"], s["precondition"], s["tol"],
-                        s["check_every"], ws.vn, ws.vm, ws.K, ws.L, ws.y, ws.z, ws.out,
-                        ws.iterations)
+                        ws.work)
         solve_ns = time.perf_counter_ns() - t1
         if code in _ERRORS:
             if code == STATE_NOT_FINITE:
                 self.reset()
             return invalid_problem(problem, _ERRORS[code])
         status = _CONVERGED_STATUS[code]
+        rec = ws.record.tolist()
         sol = StepSolution(
-            x=x.copy(), status=status, iterations=int(ws.iterations[0]),
+            x=ws.x.copy(), status=status, iterations=int(rec[ITERATIONS]),
             y=ws.y.copy(), z_box=ws.z.copy(), solve_ns=solve_ns, setup_ns=setup_ns,
-            info=_info(ws.out),
+            info=_info(rec),
         )
         if status is not Status.OPTIMAL:
-            lam[:] = 0.0  # no wind-up carried into the next step
+            ws.lam[:] = 0.0  # no wind-up carried into the next step
         return sol
 
+    def _write_settings(self, rec: np.ndarray) -> None:
+        s = self.settings
+        rec[MAX_SUB] = s["max_substeps"]
+        rec[DTAU] = s["pseudo_step"]
+        rec[PRECOND] = float(bool(s["precondition"]))
+        rec[TOL] = s["tol"]
+        rec[CHECK_EVERY] = s["check_every"]
+
     def _warm_kernel(self, problem: qpsolvers.Problem) -> None:
-        """Compile / load the kernel for these argument types: 1 sub-step on scratch arrays."""
-        ws = self._ws.scratch()
-        converge(problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub,
-                 self._x.copy(), self._lam.copy(), 1, 1.0, True, 1.0, 1,
-                 ws.vn, ws.vm, ws.K, ws.L, ws.y, ws.z, ws.out, ws.iterations)
+        """Compile / load the kernel for these argument types: 1 sub-step on a scratch
+        workspace."""
+        ws = make_workspace(*self._shape)
+        self._write_settings(ws.record)
+        ws.record[MAX_SUB] = 1
+        ws.record[TOL] = 1.0
+        ws.record[CHECK_EVERY] = 1
+        converge(problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub, ws.work)

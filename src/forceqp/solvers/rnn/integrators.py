@@ -24,8 +24,17 @@ the mean over a sub-step of the exact solution x(t) of (3.11a) relaxing towards 
 Every scheme has the QP optimum as an exact fixed point (x = π and Ax = b make every update
 vanish), so the sub-step changes the transient, never the converged answer.
 
+For a dense P the same four schemes integrate the projection network (**) of
+:mod:`~forceqp.solvers.rnn.network` (ε ẋ = −x + x̃(x, λ), ε λ̇ = A x̃ − b − ℓλ): the exponential
+ones freeze x̃ over a (half) sub-step exactly as they freeze π above (x ← x̃ + (x − x̃)e^{−r}, a
+convex combination of x and a point of the box, so the box hull holds as for (*)), and λ
+integrates A x̃ − b − ℓλ with x̃ frozen (exact for the frozen x̃). The KKT point is again an exact
+fixed point of every scheme (x = x̃, A x̃ = b).
+
 :func:`run_period` is the compiled entry point of the ``rnn`` backend: the value check of the
-step problem, then one period with the chosen scheme, then the outputs.
+step problem, then one period with the chosen scheme on (*) or (**), then the outputs. Its
+arguments are the problem's six arrays and the one workspace array of
+:mod:`~forceqp.solvers.rnn.workspace` (state, settings, scratch and outputs).
 """
 
 from __future__ import annotations
@@ -41,13 +50,44 @@ from .network import (
     clamp_lambda,
     clip_into_box,
     finish,
+    finish_dense,
+    is_diagonal,
     lambda_rate,
     phi,
     prepare,
+    prepare_dense,
     project,
+    project_dense,
     vector_field,
+    vector_field_dense,
 )
-from .workspace import DINV, KL, KX, LAM_HALF, LSTAGE, PI, QH, RATE, XBAR, XOLD, XSTAGE
+from .workspace import (
+    CLAMP,
+    DENSE,
+    DINV,
+    H_OVER_EPS,
+    KL,
+    KX,
+    LAM,
+    LAM_HALF,
+    LEAK,
+    LSTAGE,
+    METHOD,
+    NSUB,
+    PI,
+    PROJECT_STATE,
+    QH,
+    RATE,
+    RECORD,
+    SCALE,
+    VECTORS,
+    XBAR,
+    XOLD,
+    XSTAGE,
+    Y,
+    Z,
+    X,
+)
 
 #: Integrator ids (the ``integrator`` setting → the id :func:`run_period` dispatches on).
 EXP_EULER, EULER, RK4, EXP_MIDPOINT = 0, 1, 2, 3
@@ -164,31 +204,176 @@ def rk4(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp,
         clamp_lambda(lam, clamp)
 
 
+# --- the dense-P network (**): the same four schemes, x relaxing towards x̃(x, λ) ----------
+
+
 @njit(cache=True)
-def run_period(P, q, A, b, lb, ub, x, lam, nsub, r, method, leak, clamp, project_state,
-               vn, vm, y, z, out):  # pragma: no cover - compiled
-    """One control period of the ``rnn`` backend; (x, λ) updated in place.
+def relax(x, xt, e, xold):  # pragma: no cover - compiled
+    """x_old ← x, x ← x̃ + (x − x̃) e: the exact flow of ε ẋ = −x + x̃ with x̃ frozen."""
+    for i in range(x.shape[0]):
+        xold[i] = x[i]
+        x[i] = xt[i] + (x[i] - xt[i]) * e
+
+
+@njit(cache=True)
+def dense_exp_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
+                    xt, xold, rate):  # pragma: no cover - compiled
+    """``nsub`` exponential-Euler sub-steps of (**): x̃ frozen at the sub-step's start,
+    x ← x̃ + (x − x̃)e^{−r}, λ ← λ + r φ(ℓr)(A x̃ − b − ℓλ) (exact for the frozen x̃)."""
+    e = math.exp(-r)
+    cl = r * phi(leak * r)
+    for _ in range(nsub):
+        project_dense(P, q, A, x, lam, s, lb, ub, xt)
+        relax(x, xt, e, xold)
+        box_hull(x, xold, lb, ub)
+        lambda_rate(A, b, xt, lam, leak, rate)
+        for k in range(lam.shape[0]):
+            lam[k] += cl * rate[k]
+        clamp_lambda(lam, clamp)
+
+
+@njit(cache=True)
+def dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
+                       xt, xold, xhalf, lam_half, rate):  # pragma: no cover - compiled
+    """``nsub`` exponential-midpoint sub-steps of (**): predict the state at the sub-step's
+    midpoint by the frozen-x̃ flow (x_½ = x̃ + (x − x̃)e^{−r/2}, λ_½ = λ + (r/2)φ(ℓr/2)(A x̃ − b
+    − ℓλ)), freeze x̃_½ = x̃(x_½, λ_½), take the frozen-x̃_½ flow over the whole sub-step."""
+    e = math.exp(-r)
+    e_half = math.exp(-0.5 * r)
+    lz = leak * r
+    cl = r * phi(lz)
+    cl_half = 0.5 * r * phi(0.5 * lz)
+    n = x.shape[0]
+    m = lam.shape[0]
+    for _ in range(nsub):
+        project_dense(P, q, A, x, lam, s, lb, ub, xt)
+        for i in range(n):
+            xhalf[i] = xt[i] + (x[i] - xt[i]) * e_half
+        lambda_rate(A, b, xt, lam, leak, rate)
+        for k in range(m):
+            lam_half[k] = lam[k] + cl_half * rate[k]
+        clamp_lambda(lam_half, clamp)
+        project_dense(P, q, A, xhalf, lam_half, s, lb, ub, xt)
+        relax(x, xt, e, xold)
+        box_hull(x, xold, lb, ub)
+        lambda_rate(A, b, xt, lam, leak, rate)
+        for k in range(m):
+            lam[k] += cl * rate[k]
+        clamp_lambda(lam, clamp)
+
+
+@njit(cache=True)
+def dense_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
+                xold, fx, fl):  # pragma: no cover - compiled
+    """``nsub`` explicit-Euler sub-steps of (**): x ← x + r(x̃ − x), λ ← λ + r(A x̃ − b − ℓλ)."""
+    for _ in range(nsub):
+        vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, fx, fl)
+        for i in range(x.shape[0]):
+            xold[i] = x[i]
+            x[i] += r * fx[i]
+        box_hull(x, xold, lb, ub)
+        for k in range(lam.shape[0]):
+            lam[k] += r * fl[k]
+        clamp_lambda(lam, clamp)
+
+
+@njit(cache=True)
+def dense_rk4(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
+              xold, xs, kx, ls, kl):  # pragma: no cover - compiled
+    """``nsub`` classical RK4 sub-steps of (**); kx (4, n) and kl (4, m) hold the slopes."""
+    n = x.shape[0]
+    m = lam.shape[0]
+    k1x, k2x, k3x, k4x = kx[0], kx[1], kx[2], kx[3]
+    k1l, k2l, k3l, k4l = kl[0], kl[1], kl[2], kl[3]
+    for _ in range(nsub):
+        vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, k1x, k1l)
+        for i in range(n):
+            xs[i] = x[i] + 0.5 * r * k1x[i]
+        for k in range(m):
+            ls[k] = lam[k] + 0.5 * r * k1l[k]
+        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, k2x, k2l)
+        for i in range(n):
+            xs[i] = x[i] + 0.5 * r * k2x[i]
+        for k in range(m):
+            ls[k] = lam[k] + 0.5 * r * k2l[k]
+        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, k3x, k3l)
+        for i in range(n):
+            xs[i] = x[i] + r * k3x[i]
+        for k in range(m):
+            ls[k] = lam[k] + r * k3l[k]
+        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, k4x, k4l)
+        for i in range(n):
+            xold[i] = x[i]
+            x[i] += r / 6.0 * (k1x[i] + 2.0 * k2x[i] + 2.0 * k3x[i] + k4x[i])
+        box_hull(x, xold, lb, ub)
+        for k in range(m):
+            lam[k] += r / 6.0 * (k1l[k] + 2.0 * k2l[k] + 2.0 * k3l[k] + k4l[k])
+        clamp_lambda(lam, clamp)
+
+
+# --- the entry point ---------------------------------------------------------------------
+
+
+@njit(cache=True)
+def period(P, q, A, b, lb, ub, work):  # pragma: no cover - compiled
+    """One control period of the ``rnn`` backend on a checked problem (:func:`run_period`
+    without the value check): (**) when P has a non-zero off-diagonal entry, else (*)."""
+    n = P.shape[0]
+    m = A.shape[0]
+    vec = work[VECTORS]
+    rec = vec[RECORD]
+    x, lam, y, z = vec[X, :n], vec[LAM, :m], vec[Y, :m], vec[Z, :n]
+    dinv, qh, pi, xold, xbar = vec[DINV, :n], vec[QH, :n], vec[PI, :n], vec[XOLD, :n], vec[XBAR, :n]
+    lam_half, rate, lstage = vec[LAM_HALF, :m], vec[RATE, :m], vec[LSTAGE, :m]
+    xstage = vec[XSTAGE, :n]
+    kx, kl = vec[KX:KX + 4, :n], vec[KL:KL + 4, :m]
+    nsub = int(rec[NSUB])
+    r = rec[H_OVER_EPS]
+    method = int(rec[METHOD])
+    leak = rec[LEAK]
+    clamp = rec[CLAMP]
+    if rec[PROJECT_STATE] != 0.0:
+        clip_into_box(x, lb, ub)
+    if is_diagonal(P):
+        rec[DENSE] = 0.0
+        prepare(P, q, dinv, qh)
+        if method == EXP_MIDPOINT:
+            exp_midpoint(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp,
+                         pi, xold, xbar, lam_half, rate)
+        elif method == EXP_EULER:
+            exp_euler(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp, pi, xold, xbar, rate)
+        elif method == EULER:
+            euler(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp, xold, xbar, rate)
+        else:
+            rk4(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp, xold, xstage, kx, lstage, kl)
+        return finish(P, q, A, b, lb, ub, x, lam, dinv, qh, pi, y, z, rec)
+    rec[DENSE] = 1.0
+    s = vec[SCALE, :n]
+    prepare_dense(P, q, s, dinv, qh)
+    if method == EXP_MIDPOINT:
+        dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
+                           pi, xold, xstage, lam_half, rate)
+    elif method == EXP_EULER:
+        dense_exp_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp, pi, xold, rate)
+    elif method == EULER:
+        dense_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp, xold, xbar, rate)
+    else:
+        dense_rk4(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
+                  xold, xstage, kx, lstage, kl)
+    return finish_dense(P, q, A, b, lb, ub, x, lam, s, pi, y, z, rec)
+
+
+@njit(cache=True)
+def run_period(P, q, A, b, lb, ub, work):  # pragma: no cover - compiled
+    """One control period of the ``rnn`` backend; the state (x, λ) in ``work`` updated in place
+    (:mod:`~forceqp.solvers.rnn.workspace`: the settings are read from its record, the outputs
+    written there and to its rows Y, Z).
 
     Returns the problem's value defect (1..5, state untouched), or
-    :data:`~forceqp.solvers.rnn.network.STATE_NOT_FINITE`, or ``OK`` with y, z and ``out``
-    written by :func:`~forceqp.solvers.rnn.network.finish`. ``project_state`` first clips the
-    carried x into this step's box (a departure from the printed network).
+    :data:`~forceqp.solvers.rnn.network.STATE_NOT_FINITE`, or ``OK``. ``project_state`` first
+    clips the carried x into this step's box (a departure from the printed network).
     """
     code = value_defect(P, q, A, b, lb, ub)
     if code != OK:
         return code
-    dinv, qh, pi, xold, xbar = vn[DINV], vn[QH], vn[PI], vn[XOLD], vn[XBAR]
-    prepare(P, q, dinv, qh)
-    if project_state:
-        clip_into_box(x, lb, ub)
-    if method == EXP_MIDPOINT:
-        exp_midpoint(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp,
-                     pi, xold, xbar, vm[LAM_HALF], vm[RATE])
-    elif method == EXP_EULER:
-        exp_euler(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp, pi, xold, xbar, vm[RATE])
-    elif method == EULER:
-        euler(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp, xold, xbar, vm[RATE])
-    else:
-        rk4(A, b, lb, ub, x, lam, dinv, qh, nsub, r, leak, clamp,
-            xold, vn[XSTAGE], vn[KX:KX + 4], vm[LSTAGE], vm[KL:KL + 4])
-    return finish(P, q, A, b, lb, ub, x, lam, dinv, qh, pi, y, z, out)
+    return period(P, q, A, b, lb, ub, work)

@@ -4,10 +4,14 @@ With Ĵ = ``problem.A``, ẋ̂_r = ``problem.b`` and Ω = [lb, ub] the network i
 
     ε ω̇ = −ω + P_Ω(−Ĵᵀλ),          ε λ̇ = Ĵ ω − ẋ̂_r.                              (3.11a,b)
 
-Generalised to the step problem ``min ½ xᵀPx + qᵀx  s.t.  Ax = b,  lb ≤ x ≤ ub`` with
-P = diag(p), p > 0 (the chapter's case is P = 2I, q = 0; the relaxed variant of
-:mod:`forceqp.problem` has P = diag(2I, 2ρI)). Write D = P/2 (so ½xᵀPx = xᵀDx, the chapter's
-H(ω) = ωᵀω when D = I). The projection network is
+It is generalised to the step problem ``min ½ xᵀPx + qᵀx  s.t.  Ax = b,  lb ≤ x ≤ ub`` with P
+symmetric positive definite, in two forms: the chapter's own for a diagonal P, a projection
+network for a dense P (e.g. an arm's mass matrix; Remark 3.2 leaves the objective to the
+designer).
+
+**Diagonal P** = diag(p), p > 0 (every off-diagonal entry exactly 0; the chapter's case is
+P = 2I, q = 0; the relaxed variant of :mod:`forceqp.problem` has P = diag(2I, 2ρI)). Write
+D = P/2 (so ½xᵀPx = xᵀDx, the chapter's H(ω) = ωᵀω when D = I). The network is
 
     ε ẋ = −x + π(λ),     π(λ) = P_Ω(−D⁻¹(q/2 + Aᵀλ)),
     ε λ̇ = A x − b − ℓ λ                                                           (*)
@@ -18,19 +22,57 @@ with y = 2λ, and Ax = b — Theorem 3.1. (The linear term enters as q/2 because
 chapter's multiplier of ``H = xᵀDx``, i.e. half the multiplier of the ½xᵀPx form.) The
 projection onto a box is per coordinate and, P being diagonal, equals the P-weighted one.
 
+**Dense P.** π(λ) = argmin over Ω of the Lagrangian is then a box QP itself, so the network
+relaxes x towards a projected gradient point instead (a projection neural network in the
+family of Xia, Leung & Wang, IEEE TCAS-I 49(4), 2002, with the multiplier driven by the
+projected point):
+
+    ε ẋ = −x + x̃,        x̃(x, λ) = P_Ω(x − S (P x + q + 2Aᵀλ)),
+    ε λ̇ = A x̃ − b − ℓ λ                                                          (**)
+
+with the diagonal metric S = diag(s), s_i = 1 / (ρ̄ P_ii), ρ̄ = max_i Σ_j |P_ij| / √(P_ii P_jj)
+(Gershgorin's bound on the spectral radius of the Jacobi-scaled D_P^{-1/2} P D_P^{-1/2},
+D_P = diag(P); so S^{1/2} P S^{1/2} ⪯ I). S is diagonal so that P_Ω stays a clip (a box
+projection in the S⁻¹-metric is per coordinate). For a diagonal P, ρ̄ = 1 and x̃ = π(λ): (**)
+is (*) with the multiplier driven by π(λ) instead of x.
+
+*Equilibria.* x = x̃ means x = P_Ω(x − S g), g = P x + q + Aᵀy (y = 2λ), i.e. −g ∈ N_Ω(x)
+(for a diagonal S the S⁻¹-projection's fixed-point condition is the normal-cone condition);
+with ℓ = 0, A x̃ = b; so the equilibria are exactly the KKT points of the QP (with ℓ > 0,
+those of the relaxed problem below).
+
+*Convergence.* Let (x*, λ*) be a KKT point, δx = x − x*, δλ = λ − λ*, d = x̃ − x and
+
+    V(x, λ) = ½ δxᵀ S⁻¹ δx + ‖δλ‖²  (≥ 0, = 0 only at (x*, λ*)).
+
+The S⁻¹-projection gives (x* − x̃)ᵀ(S⁻¹ d + g) ≥ 0 and the KKT condition gives
+(x̃ − x*)ᵀ g* ≥ 0, g* = P x* + q + 2Aᵀλ*; adding them, (x̃ − x*)ᵀ S⁻¹ d ≤ −(x̃ − x*)ᵀ(P δx + 2Aᵀδλ).
+With ε V̇ = δxᵀS⁻¹d + 2δλᵀ(A(x̃ − x*) − ℓδλ) (A x* − b = ℓλ*) and δx = x̃ − x* − d, the
+multiplier terms cancel:
+
+    ε V̇ ≤ −(δxᵀ P δx + dᵀ P δx + dᵀ S⁻¹ d) − 2ℓ ‖δλ‖²,
+
+and the quadratic form in (δx, d) is positive definite because its Schur complement
+S⁻¹ − P/4 is (S^{1/2} P S^{1/2} ⪯ I ≺ 4I). So V decreases strictly until δx = 0 and d = 0; by
+LaSalle's principle every trajectory tends to the set of KKT points, and since V is a Lyapunov
+function for each of them the limit is one KKT point. The rate is set by the conditioning of
+S^{1/2} P S^{1/2} (slow modes ~ ε ρ̄ / λ_min(D_P^{-1/2} P D_P^{-1/2})) and by the scale of A S Aᵀ
+(the multiplier's gain is 1, as in (3.11b)).
+
 **Duals.** The base convention ``P x + q + Aᵀ y + z_box = 0`` has y = 2λ; :func:`finish`
 returns y = 2λ and the implied box multiplier z_box = −(P x + q + Aᵀ y). Both are exact only at
 the fixed point (with a leak, at the leaky fixed point below).
 
-**Leak.** With ℓ > 0 the fixed point is the KKT point of min xᵀDx + qᵀx + ‖Ax − b‖²/ℓ over the
+**Leak.** With ℓ > 0 the fixed point is the KKT point of min ½xᵀPx + qᵀx + ‖Ax − b‖²/ℓ over the
 box — the relaxed problem of :mod:`forceqp.problem` with ρ = 1/ℓ — so λ stays bounded when the
-step is infeasible (b ∉ A(Ω)), where without it λ integrates a residual that never vanishes.
-The clamp (``lambda_clamp`` c: λ clipped to [−c, c] after each sub-step, :func:`clamp_lambda`) is
-the other remedy.
+step is infeasible (b ∉ A(Ω)), where without it λ integrates a residual that never vanishes
+(in the dense case the argument above holds about the leaky fixed point, the leak adding
+−2ℓ‖δλ‖²). The clamp (``lambda_clamp`` c: λ clipped to [−c, c] after each sub-step,
+:func:`clamp_lambda`) is the other remedy.
 
 The functions here are numba kernels on preallocated arrays (no allocation); the state (x, λ)
 and the outputs are updated in place. They assume the problem passed
-:func:`forceqp.solvers.check.check_step_problem`.
+:func:`forceqp.solvers.check.check_step_problem` (P symmetric positive definite).
 """
 
 from __future__ import annotations
@@ -175,6 +217,104 @@ def finish(P, q, A, b, lb, ub, x, lam, dinv, qh, pi, y, z, out):  # pragma: no c
         for k in range(m):
             s += A[k, i] * y[k]
         z[i] = -s
+    out[EQ_RESIDUAL] = eq
+    out[BOX_VIOLATION] = box
+    out[STATIONARITY] = stat
+    out[LAMBDA_INF] = laminf
+    return OK
+
+
+# --- the dense-P network (**) -------------------------------------------------------------
+
+
+@njit(cache=True)
+def is_diagonal(P):  # pragma: no cover - compiled
+    """True when every off-diagonal entry of P is exactly 0 (the chapter's network (*) runs)."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if i != j and P[i, j] != 0.0:
+                return False
+    return True
+
+
+@njit(cache=True)
+def prepare_dense(P, q, s, dinv, qh):  # pragma: no cover - compiled
+    """s = 1/(ρ̄ diag(P)) with ρ̄ = max_i Σ_j |P_ij|/√(P_ii P_jj) (the metric S of (**)),
+    dinv = 2s (the weights of the converged backend's preconditioner A (2S) Aᵀ, which is
+    A D⁻¹ Aᵀ for a diagonal P) and qh = q/2."""
+    n = P.shape[0]
+    rho = 1.0
+    for i in range(n):
+        r = 0.0
+        for j in range(n):
+            r += abs(P[i, j]) / math.sqrt(P[i, i] * P[j, j])
+        if r > rho:
+            rho = r
+    for i in range(n):
+        s[i] = 1.0 / (rho * P[i, i])
+        dinv[i] = 2.0 * s[i]
+        qh[i] = 0.5 * q[i]
+
+
+@njit(cache=True)
+def project_dense(P, q, A, x, lam, s, lb, ub, out):  # pragma: no cover - compiled
+    """out = x̃(x, λ) = P_Ω(x − S(P x + q + 2Aᵀλ)), the point (**) relaxes x towards."""
+    n = x.shape[0]
+    m = lam.shape[0]
+    for i in range(n):
+        g = q[i]
+        for j in range(n):
+            g += P[i, j] * x[j]
+        for k in range(m):
+            g += 2.0 * A[k, i] * lam[k]
+        v = x[i] - s[i] * g
+        if v < lb[i]:
+            v = lb[i]
+        elif v > ub[i]:
+            v = ub[i]
+        out[i] = v
+
+
+@njit(cache=True)
+def vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, fx, fl):  # pragma: no cover
+    """(**) in the time τ = t/ε: fx = ε ẋ = x̃ − x, fl = ε λ̇ = A x̃ − b − ℓλ."""
+    project_dense(P, q, A, x, lam, s, lb, ub, fx)
+    lambda_rate(A, b, fx, lam, leak, fl)
+    for i in range(x.shape[0]):
+        fx[i] -= x[i]
+
+
+@njit(cache=True)
+def finish_dense(P, q, A, b, lb, ub, x, lam, s, xt, y, z, out):  # pragma: no cover - compiled
+    """:func:`finish` for (**): the stationarity is ‖x − x̃(x, λ)‖∞ (0 exactly at a KKT point)
+    and z = −(P x + q + Aᵀy) with the full P."""
+    n = x.shape[0]
+    m = lam.shape[0]
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return STATE_NOT_FINITE
+    laminf = 0.0
+    for k in range(m):
+        if not math.isfinite(lam[k]):
+            return STATE_NOT_FINITE
+        a = abs(lam[k])
+        if a > laminf:
+            laminf = a
+        y[k] = 2.0 * lam[k]
+    eq, box = residuals(A, b, lb, ub, x)
+    project_dense(P, q, A, x, lam, s, lb, ub, xt)
+    stat = 0.0
+    for i in range(n):
+        a = abs(x[i] - xt[i])
+        if a > stat:
+            stat = a
+        g = q[i]
+        for j in range(n):
+            g += P[i, j] * x[j]
+        for k in range(m):
+            g += A[k, i] * y[k]
+        z[i] = -g
     out[EQ_RESIDUAL] = eq
     out[BOX_VIOLATION] = box
     out[STATIONARITY] = stat
