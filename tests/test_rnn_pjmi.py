@@ -382,7 +382,7 @@ def test_bad_input_gives_error_status_not_exception(name):
     nan_b = step_problem(good.A, good.b, good.lb, good.ub)
     nan_b.b[0] = np.nan
     full_p = step_problem(good.A, good.b, good.lb, good.ub)
-    full_p.P[0, 1] = full_p.P[1, 0] = 0.1
+    full_p.P[0, 1] = 0.1  # not symmetric (a symmetric positive-definite dense P is valid)
     wrong_shape = qpsolvers.Problem(good.P, good.q, None, None, good.A[:, :5], good.b, good.lb, good.ub)
     no_a = qpsolvers.Problem(good.P, good.q, None, None, None, good.b, good.lb, good.ub)
     # qpsolvers.Problem reshapes a 1-D A and a column b itself: set them after construction

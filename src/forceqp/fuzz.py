@@ -19,7 +19,7 @@ a random θ, the escape-velocity box at θ (:mod:`forceqp.bounds`), P = 2I, q = 
   large ones (feasible or not: the oracle decides);
 - ``bad_input`` — problems that break the step-problem contract (:mod:`.solvers.check`):
   A = None with b given, a 1-D A, a column-vector b, lb > ub by a gap of 10^U(−10, −4),
-  NaN in A, a non-positive or non-diagonal P, inequality rows G, h. Every backend must answer
+  NaN in A, a non-positive or non-symmetric P, inequality rows G, h. Every backend must answer
   these with status ``error`` (never ``optimal``, never an exception).
 
 The oracle (:func:`oracle`) calls no forceqp solver: r* = min over the box of ‖A x − b‖∞
@@ -177,7 +177,7 @@ def bad_problem(rng: np.random.Generator, kind: str) -> qpsolvers.Problem:
         j = int(rng.integers(7))
         pr.P[j, j] = 0.0 if rng.random() < 0.5 else -2.0
     elif kind == "P_offdiagonal":
-        pr.P[0, 1] = pr.P[1, 0] = 0.5
+        pr.P[0, 1] = 0.5  # not symmetric (a dense symmetric positive-definite P is valid)
     elif kind == "G_rows":
         pr.G, pr.h = np.eye(7), np.ones(7)
     else:  # pragma: no cover - programming error

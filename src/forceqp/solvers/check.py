@@ -9,7 +9,14 @@ as :mod:`forceqp.problem` builds it:
 
 - P, q, A, b, lb, ub are float64 numpy arrays of shapes (n, n), (n,), (m, n), (m,), (n,),
   (n,) with m ≥ 0, n ≥ 1; there are no inequality rows (G, h are None);
-- P is diagonal with finite positive entries (P = 2I, or diag(2I, 2ρI) when relaxed);
+- P is symmetric positive definite with finite entries (the chapter's P = 2I, diag(2I, 2ρI)
+  when relaxed; a dense P such as the mass matrix for other objectives). Numerically:
+  every P_kk > 0; |P_ij − P_ji| ≤ :data:`SYM_RTOL`·√(P_ii P_jj) (symmetric to round-off; a
+  backend may read either triangle); and every pivot of the Cholesky factorisation
+  P = L Lᵀ satisfies L_kk² > :data:`PD_RTOL`·P_kk. The pivot test is that of the Jacobi-scaled
+  matrix D^{-1/2} P D^{-1/2} (D = diag(P)), so it does not depend on the scale of the
+  variables (the relaxed problem's ρ); an exactly singular (semidefinite) P has a pivot of
+  round-off size, n·ε·P_kk, far below PD_RTOL·P_kk, and an indefinite P a negative one;
 - q, A, b are finite; lb and ub have no NaN (±inf is allowed), and lb ≤ ub entrywise
   (any gap, however small, is rejected, and so are lb = +inf and ub = −inf: an empty box is bad
   input, not an infeasible QP).
@@ -28,10 +35,16 @@ from numba import njit
 
 from .base import Status, StepSolution
 
+#: Relative symmetry tolerance of P: |P_ij − P_ji| ≤ SYM_RTOL·√(P_ii P_jj).
+SYM_RTOL = 1e-12
+#: Relative Cholesky pivot floor of P: L_kk² > PD_RTOL·P_kk.
+PD_RTOL = 1e-10
+
 #: value_defect codes → messages (0: none)
 VALUE_MESSAGES = (
     None,
-    "P must be diagonal with finite positive entries",
+    f"P must be symmetric positive definite with finite entries (positive diagonal, symmetric "
+    f"to {SYM_RTOL:g} relative, Cholesky pivots above {PD_RTOL:g} of the diagonal)",
     "q has non-finite entries",
     "A or b has non-finite entries",
     "lb or ub has NaN entries",
@@ -43,10 +56,46 @@ _F64 = np.dtype(np.float64)
 
 
 @njit(cache=True)
+def not_spd(P) -> bool:
+    """True unless P is symmetric positive definite by the module's numerical rule: positive
+    finite diagonal, |P_ij − P_ji| ≤ SYM_RTOL·√(P_ii P_jj), Cholesky P = L Lᵀ (read from the
+    upper triangle) with every L_kk² > PD_RTOL·P_kk. Allocates the n × n factor (dense P only:
+    :func:`value_defect` calls it only when P has a nonzero off-diagonal entry)."""
+    n = P.shape[0]
+    for i in range(n):
+        d = P[i, i]
+        if not (d > 0.0 and d < np.inf):
+            return True
+    for i in range(n):
+        for j in range(i + 1, n):
+            # also rejects a NaN or an infinite entry (the comparison is then False)
+            if not (abs(P[i, j] - P[j, i]) <= SYM_RTOL * np.sqrt(P[i, i] * P[j, j])):
+                return True
+    L = np.empty((n, n))
+    for k in range(n):
+        s = P[k, k]
+        for j in range(k):
+            s -= L[k, j] * L[k, j]
+        if not (s > PD_RTOL * P[k, k]):
+            return True
+        r = np.sqrt(s)
+        L[k, k] = r
+        for i in range(k + 1, n):
+            t = P[k, i]
+            for j in range(k):
+                t -= L[i, j] * L[k, j]
+            L[i, k] = t / r
+    return False
+
+
+@njit(cache=True)
 def value_defect(P, q, A, b, lb, ub) -> int:
     """0 when the values satisfy the contract, else the index of the first defect in
-    :data:`VALUE_MESSAGES` (P not positive diagonal, q, A/b non-finite, NaN bounds, lb > ub)."""
+    :data:`VALUE_MESSAGES` (P not symmetric positive definite, q, A/b non-finite, NaN bounds,
+    lb > ub). A diagonal P (the chapter's) is checked in one allocation-free pass over its
+    entries; the first nonzero off-diagonal entry sends P to :func:`not_spd`."""
     n = P.shape[0]
+    diagonal = True
     for i in range(n):
         for j in range(n):
             v = P[i, j]
@@ -54,7 +103,12 @@ def value_defect(P, q, A, b, lb, ub) -> int:
                 if not (v > 0.0 and v < np.inf):
                     return 1
             elif v != 0.0:
-                return 1
+                diagonal = False
+                break
+        if not diagonal:
+            break
+    if not diagonal and not_spd(P):
+        return 1
     for i in range(n):
         if not np.isfinite(q[i]):
             return 2

@@ -52,8 +52,10 @@ from .check import VALUE_MESSAGES, invalid_problem, residuals, structure_defect,
 
 #: Kernel outcome beyond check.value_defect's codes (1..5), and the messages of all errors.
 _NOT_FINITE = 16
+_DENSE_P = 17
 _ERRORS: dict[int, str] = {code: msg for code, msg in enumerate(VALUE_MESSAGES) if msg}
 _ERRORS[_NOT_FINITE] = "pseudo-inverse solution is not finite"
+_ERRORS[_DENSE_P] = "pjmi: a non-diagonal P is not supported yet"
 
 
 @njit(cache=True)
@@ -64,8 +66,12 @@ def _pjmi(P, q, A, b, lb, ub, rcond, clip, x, y, sinv, x0, rhs, out):  # pragma:
     code = value_defect(P, q, A, b, lb, ub)
     if code != 0:
         return code
-    _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs)
     n = x.shape[0]
+    for i in range(n):
+        for j in range(n):
+            if i != j and P[i, j] != 0.0:
+                return _DENSE_P
+    _pinv_solve(P, q, A, b, rcond, x, y, sinv, x0, rhs)
     for i in range(n):
         if not math.isfinite(x[i]):
             return _NOT_FINITE
