@@ -23,14 +23,14 @@ Stop when the KKT residual max(‖Ax − b‖∞, box violation, ‖x − π(λ)
 proves b ∉ A(Ω) (infeasible), or after ``max_substeps`` (iteration limit). The carried state is
 the warm start, first clipped into the new box (a non-finite entry restarts from 0).
 
-**Dense P.** The projection network (**) of :mod:`~forceqp.solvers.rnn.network` the same way,
-λ driven by the projected point and preconditioned by M = (A (2S) Aᵀ + δI)⁻¹ (for a diagonal
+**Dense P.** The projection network (**) of :mod:`~forceqp.solvers.rnn.network` the same way:
+λ driven by the projected point, its gain G being this M = (A (2S) Aᵀ + δI)⁻¹ (for a diagonal
 P, 2S = D⁻¹: the same M):
 
     x̃ = P_Ω(x − S(P x + q + 2Aᵀλ)),   x ← x̃ + (x − x̃) e^{−Δτ},   λ ← λ + Δτ M (A x̃ − b).
 
-Its Lyapunov argument holds with ‖δλ‖² replaced by δλᵀM⁻¹δλ (any fixed M ≻ 0), so the fixed
-point is again the KKT point; the stopping test is max(‖Ax − b‖∞, box violation,
+Its fixed point is the KKT point (network docstring: equilibria, Lyapunov argument); the
+stopping test is max(‖Ax − b‖∞, box violation,
 ‖x − x̃(x, λ)‖∞) ≤ ``tol`` and the Farkas test uses d = −M(A x̃ − b). Convergence is linear with a
 rate set by the conditioning of S^{1/2} P S^{1/2}: slower than for a diagonal P.
 """
@@ -49,11 +49,13 @@ from .network import (
     PRECONDITIONER_FAILED,
     STATE_NOT_FINITE,
     box_hull,
+    cholesky_solve,
     clip_into_box,
     finish,
     finish_dense,
     is_diagonal,
     prepare,
+    preconditioner,
     prepare_dense,
     project,
     project_dense,
@@ -82,67 +84,6 @@ from .workspace import (
     Z,
     X,
 )
-
-
-@njit(cache=True)
-def cholesky(K, L):  # pragma: no cover - compiled
-    """L Lᵀ = K (L lower triangular); False on a non-positive pivot."""
-    m = K.shape[0]
-    for j in range(m):
-        s = K[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not (s > 0.0):
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, m):
-            t = K[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
-
-
-@njit(cache=True)
-def cholesky_solve(L, v, tmp):  # pragma: no cover - compiled
-    """v ← (L Lᵀ)⁻¹ v in place (forward then back substitution; tmp: scratch)."""
-    m = v.shape[0]
-    for i in range(m):
-        s = v[i]
-        for k in range(i):
-            s -= L[i, k] * tmp[k]
-        tmp[i] = s / L[i, i]
-    for i in range(m - 1, -1, -1):
-        s = tmp[i]
-        for k in range(i + 1, m):
-            s -= L[k, i] * v[k]
-        v[i] = s / L[i, i]
-
-
-@njit(cache=True)
-def preconditioner(A, dinv, K, L):  # pragma: no cover - compiled
-    """K = A D⁻¹ Aᵀ + δI and its Cholesky factor L (module docstring); False if none found."""
-    m = A.shape[0]
-    n = A.shape[1]
-    tr = 0.0
-    for k in range(m):
-        for j in range(m):
-            s = 0.0
-            for i in range(n):
-                s += A[k, i] * dinv[i] * A[j, i]
-            K[k, j] = s
-        tr += K[k, k]
-    reg = 1e-12 * max(tr / m, 1.0)
-    for _ in range(20):
-        for k in range(m):
-            K[k, k] += reg
-        if cholesky(K, L):
-            return True
-        reg *= 100.0
-    return False
 
 
 @njit(cache=True)

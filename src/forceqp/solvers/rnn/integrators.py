@@ -46,14 +46,17 @@ from numba import njit
 from ..check import value_defect
 from .network import (
     OK,
+    PRECONDITIONER_FAILED,
     box_hull,
     clamp_lambda,
     clip_into_box,
+    dense_rate,
     finish,
     finish_dense,
     is_diagonal,
     lambda_rate,
     phi,
+    preconditioner,
     prepare,
     prepare_dense,
     project,
@@ -66,8 +69,10 @@ from .workspace import (
     DENSE,
     DINV,
     H_OVER_EPS,
+    K_MAT,
     KL,
     KX,
+    L_MAT,
     LAM,
     LAM_HALF,
     LEAK,
@@ -80,6 +85,7 @@ from .workspace import (
     RATE,
     RECORD,
     SCALE,
+    SOLVE_TMP,
     VECTORS,
     XBAR,
     XOLD,
@@ -216,27 +222,28 @@ def relax(x, xt, e, xold):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def dense_exp_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
-                    xt, xold, rate):  # pragma: no cover - compiled
+def dense_exp_euler(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp,
+                    xt, xold, rate, tmp):  # pragma: no cover - compiled
     """``nsub`` exponential-Euler sub-steps of (**): x̃ frozen at the sub-step's start,
-    x ← x̃ + (x − x̃)e^{−r}, λ ← λ + r φ(ℓr)(A x̃ − b − ℓλ) (exact for the frozen x̃)."""
+    x ← x̃ + (x − x̃)e^{−r}, λ ← λ + r φ(ℓr) G(A x̃ − b − ℓλ) (exact for the frozen x̃ when
+    ℓ = 0)."""
     e = math.exp(-r)
     cl = r * phi(leak * r)
     for _ in range(nsub):
         project_dense(P, q, A, x, lam, s, lb, ub, xt)
         relax(x, xt, e, xold)
         box_hull(x, xold, lb, ub)
-        lambda_rate(A, b, xt, lam, leak, rate)
+        dense_rate(A, b, xt, lam, leak, L, tmp, rate)
         for k in range(lam.shape[0]):
             lam[k] += cl * rate[k]
         clamp_lambda(lam, clamp)
 
 
 @njit(cache=True)
-def dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
-                       xt, xold, xhalf, lam_half, rate):  # pragma: no cover - compiled
+def dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp,
+                       xt, xold, xhalf, lam_half, rate, tmp):  # pragma: no cover - compiled
     """``nsub`` exponential-midpoint sub-steps of (**): predict the state at the sub-step's
-    midpoint by the frozen-x̃ flow (x_½ = x̃ + (x − x̃)e^{−r/2}, λ_½ = λ + (r/2)φ(ℓr/2)(A x̃ − b
+    midpoint by the frozen-x̃ flow (x_½ = x̃ + (x − x̃)e^{−r/2}, λ_½ = λ + (r/2)φ(ℓr/2) G(A x̃ − b
     − ℓλ)), freeze x̃_½ = x̃(x_½, λ_½), take the frozen-x̃_½ flow over the whole sub-step."""
     e = math.exp(-r)
     e_half = math.exp(-0.5 * r)
@@ -249,25 +256,25 @@ def dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
         project_dense(P, q, A, x, lam, s, lb, ub, xt)
         for i in range(n):
             xhalf[i] = xt[i] + (x[i] - xt[i]) * e_half
-        lambda_rate(A, b, xt, lam, leak, rate)
+        dense_rate(A, b, xt, lam, leak, L, tmp, rate)
         for k in range(m):
             lam_half[k] = lam[k] + cl_half * rate[k]
         clamp_lambda(lam_half, clamp)
         project_dense(P, q, A, xhalf, lam_half, s, lb, ub, xt)
         relax(x, xt, e, xold)
         box_hull(x, xold, lb, ub)
-        lambda_rate(A, b, xt, lam, leak, rate)
+        dense_rate(A, b, xt, lam, leak, L, tmp, rate)
         for k in range(m):
             lam[k] += cl * rate[k]
         clamp_lambda(lam, clamp)
 
 
 @njit(cache=True)
-def dense_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
-                xold, fx, fl):  # pragma: no cover - compiled
-    """``nsub`` explicit-Euler sub-steps of (**): x ← x + r(x̃ − x), λ ← λ + r(A x̃ − b − ℓλ)."""
+def dense_euler(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp,
+                xold, fx, fl, tmp):  # pragma: no cover - compiled
+    """``nsub`` explicit-Euler sub-steps of (**): x ← x + r(x̃ − x), λ ← λ + r G(A x̃ − b − ℓλ)."""
     for _ in range(nsub):
-        vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, fx, fl)
+        vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, L, tmp, fx, fl)
         for i in range(x.shape[0]):
             xold[i] = x[i]
             x[i] += r * fx[i]
@@ -278,30 +285,30 @@ def dense_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
 
 
 @njit(cache=True)
-def dense_rk4(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
-              xold, xs, kx, ls, kl):  # pragma: no cover - compiled
+def dense_rk4(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp,
+              xold, xs, kx, ls, kl, tmp):  # pragma: no cover - compiled
     """``nsub`` classical RK4 sub-steps of (**); kx (4, n) and kl (4, m) hold the slopes."""
     n = x.shape[0]
     m = lam.shape[0]
     k1x, k2x, k3x, k4x = kx[0], kx[1], kx[2], kx[3]
     k1l, k2l, k3l, k4l = kl[0], kl[1], kl[2], kl[3]
     for _ in range(nsub):
-        vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, k1x, k1l)
+        vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, L, tmp, k1x, k1l)
         for i in range(n):
             xs[i] = x[i] + 0.5 * r * k1x[i]
         for k in range(m):
             ls[k] = lam[k] + 0.5 * r * k1l[k]
-        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, k2x, k2l)
+        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, L, tmp, k2x, k2l)
         for i in range(n):
             xs[i] = x[i] + 0.5 * r * k2x[i]
         for k in range(m):
             ls[k] = lam[k] + 0.5 * r * k2l[k]
-        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, k3x, k3l)
+        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, L, tmp, k3x, k3l)
         for i in range(n):
             xs[i] = x[i] + r * k3x[i]
         for k in range(m):
             ls[k] = lam[k] + r * k3l[k]
-        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, k4x, k4l)
+        vector_field_dense(P, q, A, b, xs, ls, leak, s, lb, ub, L, tmp, k4x, k4l)
         for i in range(n):
             xold[i] = x[i]
             x[i] += r / 6.0 * (k1x[i] + 2.0 * k2x[i] + 2.0 * k3x[i] + k4x[i])
@@ -349,17 +356,22 @@ def period(P, q, A, b, lb, ub, work):  # pragma: no cover - compiled
         return finish(P, q, A, b, lb, ub, x, lam, dinv, qh, pi, y, z, rec)
     rec[DENSE] = 1.0
     s = vec[SCALE, :n]
+    tmp = vec[SOLVE_TMP, :m]
+    K, L = work[K_MAT, :m, :m], work[L_MAT, :m, :m]
     prepare_dense(P, q, s, dinv, qh)
+    if m > 0 and not preconditioner(A, dinv, K, L):
+        return PRECONDITIONER_FAILED
     if method == EXP_MIDPOINT:
-        dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
-                           pi, xold, xstage, lam_half, rate)
+        dense_exp_midpoint(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp,
+                           pi, xold, xstage, lam_half, rate, tmp)
     elif method == EXP_EULER:
-        dense_exp_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp, pi, xold, rate)
+        dense_exp_euler(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp, pi, xold, rate,
+                        tmp)
     elif method == EULER:
-        dense_euler(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp, xold, xbar, rate)
+        dense_euler(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp, xold, xbar, rate, tmp)
     else:
-        dense_rk4(P, q, A, b, lb, ub, x, lam, s, nsub, r, leak, clamp,
-                  xold, xstage, kx, lstage, kl)
+        dense_rk4(P, q, A, b, lb, ub, x, lam, s, L, nsub, r, leak, clamp,
+                  xold, xstage, kx, lstage, kl, tmp)
     return finish_dense(P, q, A, b, lb, ub, x, lam, s, pi, y, z, rec)
 
 

@@ -28,22 +28,27 @@ family of Xia, Leung & Wang, IEEE TCAS-I 49(4), 2002, with the multiplier driven
 projected point):
 
     ε ẋ = −x + x̃,        x̃(x, λ) = P_Ω(x − S (P x + q + 2Aᵀλ)),
-    ε λ̇ = A x̃ − b − ℓ λ                                                          (**)
+    ε λ̇ = G (A x̃ − b − ℓ λ),   G = (A (2S) Aᵀ + δI)⁻¹                                (**)
 
 with the diagonal metric S = diag(s), s_i = 1 / (ρ̄ P_ii), ρ̄ = max_i Σ_j |P_ij| / √(P_ii P_jj)
 (Gershgorin's bound on the spectral radius of the Jacobi-scaled D_P^{-1/2} P D_P^{-1/2},
-D_P = diag(P); so S^{1/2} P S^{1/2} ⪯ I). S is diagonal so that P_Ω stays a clip (a box
-projection in the S⁻¹-metric is per coordinate). For a diagonal P, ρ̄ = 1 and x̃ = π(λ): (**)
-is (*) with the multiplier driven by π(λ) instead of x.
+D_P = diag(P); so S^{1/2} P S^{1/2} ⪯ I), and δ = 1e-12·max(tr/m, 1) as in
+:func:`preconditioner`. S is diagonal so that P_Ω stays a clip (a box projection in the
+S⁻¹-metric is per coordinate). The gain G makes the network invariant to the scale of P and
+of the rows of A (P → cP, q → cq, or A → RA, b → Rb, leave x(t) unchanged up to δ) and bounds
+its stiffness (G A(2S)Aᵀ ⪯ I): with the chapter's gain 1 a joint of small inertia (small P_ii,
+large s_i) would make λ's equation stiff beyond what h = ε/80 integrates. For a diagonal P,
+ρ̄ = 1 and x̃ = π(λ).
 
 *Equilibria.* x = x̃ means x = P_Ω(x − S g), g = P x + q + Aᵀy (y = 2λ), i.e. −g ∈ N_Ω(x)
 (for a diagonal S the S⁻¹-projection's fixed-point condition is the normal-cone condition);
 with ℓ = 0, A x̃ = b; so the equilibria are exactly the KKT points of the QP (with ℓ > 0,
 those of the relaxed problem below).
 
-*Convergence.* Let (x*, λ*) be a KKT point, δx = x − x*, δλ = λ − λ*, d = x̃ − x and
+*Convergence* (data frozen, as within a control period). Let (x*, λ*) be a KKT point,
+δx = x − x*, δλ = λ − λ*, d = x̃ − x and
 
-    V(x, λ) = ½ δxᵀ S⁻¹ δx + ‖δλ‖²  (≥ 0, = 0 only at (x*, λ*)).
+    V(x, λ) = ½ δxᵀ S⁻¹ δx + δλᵀ G⁻¹ δλ  (≥ 0, = 0 only at (x*, λ*)).
 
 The S⁻¹-projection gives (x* − x̃)ᵀ(S⁻¹ d + g) ≥ 0 and the KKT condition gives
 (x̃ − x*)ᵀ g* ≥ 0, g* = P x* + q + 2Aᵀλ*; adding them, (x̃ − x*)ᵀ S⁻¹ d ≤ −(x̃ − x*)ᵀ(P δx + 2Aᵀδλ).
@@ -55,9 +60,10 @@ multiplier terms cancel:
 and the quadratic form in (δx, d) is positive definite because its Schur complement
 S⁻¹ − P/4 is (S^{1/2} P S^{1/2} ⪯ I ≺ 4I). So V decreases strictly until δx = 0 and d = 0; by
 LaSalle's principle every trajectory tends to the set of KKT points, and since V is a Lyapunov
-function for each of them the limit is one KKT point. The rate is set by the conditioning of
-S^{1/2} P S^{1/2} (slow modes ~ ε ρ̄ / λ_min(D_P^{-1/2} P D_P^{-1/2})) and by the scale of A S Aᵀ
-(the multiplier's gain is 1, as in (3.11b)).
+function for each of them the limit is one KKT point. The argument holds for any constant
+G ≻ 0 (G = I is the chapter's gain); the rate is set by the conditioning of S^{1/2} P S^{1/2}
+(slow modes ~ ε ρ̄ / λ_min(D_P^{-1/2} P D_P^{-1/2})), so a dense P converges more slowly than
+a diagonal one and an ill-conditioned one (an arm's mass matrix) more slowly still.
 
 **Duals.** The base convention ``P x + q + Aᵀ y + z_box = 0`` has y = 2λ; :func:`finish`
 returns y = 2λ and the implied box multiplier z_box = −(P x + q + Aᵀ y). Both are exact only at
@@ -67,7 +73,7 @@ the fixed point (with a leak, at the leaky fixed point below).
 box — the relaxed problem of :mod:`forceqp.problem` with ρ = 1/ℓ — so λ stays bounded when the
 step is infeasible (b ∉ A(Ω)), where without it λ integrates a residual that never vanishes
 (in the dense case the argument above holds about the leaky fixed point, the leak adding
-−2ℓ‖δλ‖²). The clamp (``lambda_clamp`` c: λ clipped to [−c, c] after each sub-step,
+−2ℓ‖δλ‖²; the exponential schemes' leak factor φ(ℓr) is then consistent but not exact). The clamp (``lambda_clamp`` c: λ clipped to [−c, c] after each sub-step,
 :func:`clamp_lambda`) is the other remedy.
 
 The functions here are numba kernels on preallocated arrays (no allocation); the state (x, λ)
@@ -228,6 +234,68 @@ def finish(P, q, A, b, lb, ub, x, lam, dinv, qh, pi, y, z, out):  # pragma: no c
 
 
 @njit(cache=True)
+def cholesky(K, L):  # pragma: no cover - compiled
+    """L Lᵀ = K (L lower triangular); False on a non-positive pivot."""
+    m = K.shape[0]
+    for j in range(m):
+        s = K[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not (s > 0.0):
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = K[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def cholesky_solve(L, v, tmp):  # pragma: no cover - compiled
+    """v ← (L Lᵀ)⁻¹ v in place (forward then back substitution; tmp: scratch)."""
+    m = v.shape[0]
+    for i in range(m):
+        s = v[i]
+        for k in range(i):
+            s -= L[i, k] * tmp[k]
+        tmp[i] = s / L[i, i]
+    for i in range(m - 1, -1, -1):
+        s = tmp[i]
+        for k in range(i + 1, m):
+            s -= L[k, i] * v[k]
+        v[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def preconditioner(A, dinv, K, L):  # pragma: no cover - compiled
+    """K = A D⁻¹ Aᵀ + δI and its Cholesky factor L, δ = 1e-12·max(tr K/m, 1) raised ×100 until
+    K + δI has a factor (:mod:`~forceqp.solvers.rnn.converged`); False if none found."""
+    m = A.shape[0]
+    n = A.shape[1]
+    tr = 0.0
+    for k in range(m):
+        for j in range(m):
+            s = 0.0
+            for i in range(n):
+                s += A[k, i] * dinv[i] * A[j, i]
+            K[k, j] = s
+        tr += K[k, k]
+    reg = 1e-12 * max(tr / m, 1.0)
+    for _ in range(20):
+        for k in range(m):
+            K[k, k] += reg
+        if cholesky(K, L):
+            return True
+        reg *= 100.0
+    return False
+
+
+@njit(cache=True)
 def is_diagonal(P):  # pragma: no cover - compiled
     """True when every off-diagonal entry of P is exactly 0 (the chapter's network (*) runs)."""
     n = P.shape[0]
@@ -277,10 +345,19 @@ def project_dense(P, q, A, x, lam, s, lb, ub, out):  # pragma: no cover - compil
 
 
 @njit(cache=True)
-def vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, fx, fl):  # pragma: no cover
-    """(**) in the time τ = t/ε: fx = ε ẋ = x̃ − x, fl = ε λ̇ = A x̃ − b − ℓλ."""
+def dense_rate(A, b, xt, lam, leak, L, tmp, out):  # pragma: no cover - compiled
+    """out = G (A x̃ − b − ℓλ), the right-hand side of ε λ̇ in (**), G = (L Lᵀ)⁻¹."""
+    lambda_rate(A, b, xt, lam, leak, out)
+    if lam.shape[0] > 0:
+        cholesky_solve(L, out, tmp)
+
+
+@njit(cache=True)
+def vector_field_dense(P, q, A, b, x, lam, leak, s, lb, ub, L, tmp,
+                       fx, fl):  # pragma: no cover - compiled
+    """(**) in the time τ = t/ε: fx = ε ẋ = x̃ − x, fl = ε λ̇ = G(A x̃ − b − ℓλ)."""
     project_dense(P, q, A, x, lam, s, lb, ub, fx)
-    lambda_rate(A, b, fx, lam, leak, fl)
+    dense_rate(A, b, fx, lam, leak, L, tmp, fl)
     for i in range(x.shape[0]):
         fx[i] -= x[i]
 

@@ -11,8 +11,8 @@ part to its name at the top of the kernel (the integrators themselves take named
   ``vec[LAM]`` are the network's state (x, λ), kept between steps;
 - ``vec[RECORD]``: the row of named scalars (the column constants below): the settings in,
   the report of the last call out (integers and flags stored exactly as floats);
-- ``work[K_MAT]``, ``work[L_MAT]``: the converged backend's m × m preconditioner K and its
-  Cholesky factor L (``[:m, :m]``).
+- ``work[K_MAT]``, ``work[L_MAT]``: the m × m preconditioner K = A D⁻¹ Aᵀ + δI and its
+  Cholesky factor L (``[:m, :m]``; the converged backend's, and the dense network's gain).
 
 Kernels index these by the names below, never by computed offsets. :func:`make_workspace`
 allocates it once per problem shape.
@@ -43,8 +43,9 @@ KL = 15       # RK4 stage slopes of λ: rows KL .. KL+3
 Y = 19        # y = 2λ of the answer (m)
 Z = 20        # z_box = −(P x + q + Aᵀy) of the answer (n)
 SCALE = 21    # s = 1/(ρ̄ diag(P)), the dense network's diagonal metric (n)
-RECORD = 22   # the named scalars (columns below)
-N_VEC = 23
+SOLVE_TMP = 22  # scratch of the dense network's triangular solves (m)
+RECORD = 23   # the named scalars (columns below)
+N_VEC = 24
 
 # --- columns of the record row vec[RECORD] ---------------------------------------------------
 # report (the first four are network.finish's ``out`` indices)
