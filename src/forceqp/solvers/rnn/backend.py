@@ -155,6 +155,12 @@ class RNNBackend(_NetworkBackend):
 
     Status: ``optimal`` when ‖Ax − b‖∞ ≤ check_tol and the box violation ≤ check_tol at the end
     of the period, else ``inaccurate``; ``iterations`` = sub-steps done.
+
+    A dense P runs the projection network (**) (``info["network"] == "dense"``; the chapter's
+    (*) otherwise): the same settings and schemes, the same equilibrium (the QP's KKT point),
+    and a lag behind a moving optimum that grows with the conditioning of the Jacobi-scaled P
+    (its slow modes ~ ε ρ̄/λ_min(D_P^{-1/2} P D_P^{-1/2}), :mod:`~forceqp.solvers.rnn.network`)
+    as the chapter's grows with that of Ĵ.
     """
 
     name = "rnn"
@@ -271,7 +277,9 @@ class RNNConvergedBackend(_NetworkBackend):
 
     Convergence is linear and fast when the optimum is non-degenerate; where strict
     complementarity fails or the free columns of A lose rank it is slow and can hit
-    ``max_substeps`` (the loop then falls back).
+    ``max_substeps`` (the loop then falls back). A dense P runs the projection network (**) in
+    pseudo-time (:mod:`~forceqp.solvers.rnn.converged`), with the same fixed point and more
+    sub-steps the worse the Jacobi-scaled P is conditioned.
     """
 
     name = "rnn-converged"
