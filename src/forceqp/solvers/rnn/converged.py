@@ -32,7 +32,10 @@ P, 2S = D⁻¹: the same M):
 Its fixed point is the KKT point (network docstring: equilibria, Lyapunov argument); the
 stopping test is max(‖Ax − b‖∞, box violation,
 ‖x − x̃(x, λ)‖∞) ≤ ``tol`` and the Farkas test uses d = −M(A x̃ − b). Convergence is linear with a
-rate set by the conditioning of S^{1/2} P S^{1/2}: slower than for a diagonal P.
+rate set by the conditioning of S^{1/2} P S^{1/2}: slower than for a diagonal P. For a diagonal
+P, x − π(λ) is a distance to the minimiser of the Lagrangian; for a dense P, x − x̃ is a scaled
+projected-gradient step, so the distance to the optimum can exceed ``tol`` by up to the
+conditioning factor 1/λ_min(S^{1/2} P S^{1/2}) (the high profile's 1e-10 for agreement to 1e-8).
 """
 
 from __future__ import annotations
