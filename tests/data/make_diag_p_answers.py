@@ -1,6 +1,6 @@
 """Writes tests/data/diag_p_answers.npz: the native QP backends' (and pjmi's) answers on P = 2I, q = 0 step
 problems (and their relaxed variant), as computed by the code BEFORE dense P was supported
-(commit 23b2a3b). tests/test_dense_qp.py and tests/test_pjmi_general.py assert today's code
+(commit 23b2a3b). tests/solvers/test_dense_qp.py and tests/solvers/test_pjmi_general.py assert today's code
 gives the same answers.
 
     git archive 23b2a3b src | tar -x -C /tmp/old
@@ -8,7 +8,7 @@ gives the same answers.
 
 Problems: 24 in one warm sequence per backend (iiwa Jacobians, 3 and 6 rows, with and without
 active bounds, every 4th one relaxed), stored with the answers so the file does not depend on
-forceqp.testing staying the same.
+forceqp.bench.problems staying the same.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import sys
 import numpy as np
 
 from forceqp import solvers
-from forceqp.problem import step_problem
-from forceqp.testing import random_feasible_problem
+from forceqp.control.problem import step_problem
+from forceqp.bench.problems import random_feasible_problem
 
 BACKENDS = ["osqp", "proxqp", "clarabel"] + ["qpsolvers:" + s for s in
                                              ("clarabel", "daqp", "highs", "osqp", "piqp", "proxqp", "quadprog")] + ["pjmi", "pjmi-clip"]

@@ -45,6 +45,11 @@ SYM_RTOL = 1e-12
 #: Relative Cholesky pivot floor of P: L_kk² > PD_RTOL·P_kk.
 PD_RTOL = 1e-10
 
+#: Relative symmetry tolerance of P: |P_ij − P_ji| ≤ SYM_RTOL·√(P_ii P_jj).
+SYM_RTOL = 1e-12
+#: Relative Cholesky pivot floor of P: L_kk² > PD_RTOL·P_kk.
+PD_RTOL = 1e-10
+
 #: value_defect codes → messages (0: none)
 VALUE_MESSAGES = (
     None,

@@ -17,11 +17,11 @@ import pytest
 import qpsolvers
 
 from forceqp import solvers
-from forceqp.problem import step_problem
+from forceqp.control.problem import step_problem
 from forceqp.solvers import Status
-from forceqp.testing import random_feasible_problem
+from forceqp.bench.problems import random_feasible_problem
 
-DATA = Path(__file__).parent / "data" / "diag_p_answers.npz"
+DATA = Path(__file__).resolve().parents[1] / "data" / "diag_p_answers.npz"
 
 
 def _spd(rng: np.random.Generator, n: int, cond: float) -> np.ndarray:

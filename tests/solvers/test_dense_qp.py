@@ -27,10 +27,10 @@ import pytest
 import qpsolvers
 
 from forceqp import solvers
-from forceqp.problem import StepProblemBuffer, step_problem
+from forceqp.control.problem import StepProblemBuffer, step_problem
 from forceqp.robots import IiwaKinematics
 from forceqp.solvers import Status
-from forceqp.testing import TRUE_LENGTHS, random_box, random_configuration, random_feasible_problem
+from forceqp.bench.problems import TRUE_LENGTHS, random_box, random_configuration, random_feasible_problem
 
 NATIVE = ["osqp", "proxqp", "clarabel"]
 VIA_QPSOLVERS = ["qpsolvers:" + s for s in ("clarabel", "daqp", "highs", "osqp", "piqp", "proxqp",
@@ -40,7 +40,7 @@ ALL = NATIVE + VIA_QPSOLVERS
 #: inaccurate); quadprog's "constraints are inconsistent" on degenerate 6-row vertices
 #: (test_qp_backends.py) and SCS's iteration cap at 1e-9 on condition-1e4 P cost more
 MIN_OPTIMAL = {name: 0.95 for name in ALL} | {"qpsolvers:quadprog": 0.85, "qpsolvers:scs": 0.8}
-DATA = Path(__file__).parent / "data" / "diag_p_answers.npz"
+DATA = Path(__file__).resolve().parents[1] / "data" / "diag_p_answers.npz"
 
 
 def _spd(rng: np.random.Generator, n: int, cond: float) -> np.ndarray:
