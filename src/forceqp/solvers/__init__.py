@@ -25,6 +25,7 @@ from typing import Any
 
 from ..errors import SettingError, SolverUnavailableError, UnknownSolverError
 from .base import CHECK_TOL, PROFILES, Backend, StepSolution, Status, box_violation, eq_residual
+from .qpsolvers_ import QPSolversBackend
 
 __all__ = [
     "Backend", "StepSolution", "Status", "CHECK_TOL", "PROFILES", "available", "make",
@@ -80,8 +81,6 @@ def backend_class(name: str) -> type[Backend]:
                 f"unknown solver '{name}': qpsolvers has no installed solver '{sub}'; "
                 f"valid: {', '.join(available())}"
             )
-        from .qpsolvers_ import QPSolversBackend
-
         return QPSolversBackend
     if name not in _BACKENDS:
         raise UnknownSolverError(f"unknown solver '{name}'; valid: {', '.join(available())}")

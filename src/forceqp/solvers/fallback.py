@@ -15,7 +15,9 @@ from typing import Any, Callable
 
 import qpsolvers
 
+from . import make
 from .base import Backend, StepSolution
+from .reference import least_squares_in_box
 
 
 class CompromiseFallback:
@@ -24,8 +26,6 @@ class CompromiseFallback:
     name = "reference"
 
     def __init__(self) -> None:
-        from .reference import least_squares_in_box
-
         self._solve: Callable[[qpsolvers.Problem], StepSolution] = least_squares_in_box
 
     def solve(self, problem: qpsolvers.Problem) -> StepSolution:
@@ -41,6 +41,4 @@ def make_fallback(fallback: str | Backend | Any, profile: str = "default") -> An
         return fallback
     if fallback == "reference":
         return CompromiseFallback()
-    from . import make
-
     return make(str(fallback), profile=profile)

@@ -26,9 +26,11 @@ from typing import Any
 
 import numpy as np
 import qpsolvers
+from scipy.optimize import linprog
 
 from .base import Status
 from .check import residuals
+from .reference import ReferenceBackend, least_squares_in_box
 
 #: Used when the reference backend does not declare a ``feas_tol`` setting.
 FEAS_TOL_FALLBACK = 1e-9
@@ -87,17 +89,13 @@ _FEAS_TOL: list[float] = []
 def reference_feas_tol() -> float:
     """The reference backend's ``feas_tol`` (its default setting), looked up once."""
     if not _FEAS_TOL:
-        from . import backend_class
-
-        tol = backend_class("reference").SETTINGS.get("feas_tol", FEAS_TOL_FALLBACK)
+        tol = ReferenceBackend.SETTINGS.get("feas_tol", FEAS_TOL_FALLBACK)
         _FEAS_TOL.append(float(tol))
     return _FEAS_TOL[0]
 
 
 def lp_infeasible(problem: qpsolvers.Problem) -> bool:
     """True when scipy's HiGHS LP finds {A x = b, lb ≤ x ≤ ub} empty (its own tolerances)."""
-    from scipy.optimize import linprog
-
     bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None)
               for lo, hi in zip(problem.lb, problem.ub)]
     res = linprog(np.zeros(problem.q.shape[0]), A_eq=problem.A, b_eq=problem.b, bounds=bounds,
@@ -117,8 +115,6 @@ def confirm_infeasible(problem: qpsolvers.Problem, info: dict[str, Any], solver:
     (the check's time, not part of ``solve_ns``), ``info["infeasible_by"]`` when confirmed
     and ``info["unconfirmed_infeasible"]`` with the reason when not.
     """
-    from .reference import least_squares_in_box
-
     t0 = time.perf_counter_ns()
     feas_tol = reference_feas_tol()
     confirmed = False
