@@ -9,7 +9,8 @@ as :mod:`forceqp.problem` builds it:
 
 - P, q, A, b, lb, ub are float64 numpy arrays of shapes (n, n), (n,), (m, n), (m,), (n,),
   (n,) with m ≥ 0, n ≥ 1; there are no inequality rows (G, h are None);
-- P is diagonal with finite positive entries (P = 2I, or diag(2I, 2ρI) when relaxed);
+- P is symmetric with finite entries and a positive diagonal (P = 2I, or diag(2I, 2ρI) when
+  relaxed; a dense P for the general objective: positive definiteness is the backend's check);
 - q, A, b are finite; lb and ub have no NaN (±inf is allowed), and lb ≤ ub entrywise
   (any gap, however small, is rejected, and so are lb = +inf and ub = −inf: an empty box is bad
   input, not an infeasible QP).
@@ -45,7 +46,7 @@ _F64 = np.dtype(np.float64)
 @njit(cache=True)
 def value_defect(P, q, A, b, lb, ub) -> int:
     """0 when the values satisfy the contract, else the index of the first defect in
-    :data:`VALUE_MESSAGES` (P not positive diagonal, q, A/b non-finite, NaN bounds, lb > ub)."""
+    :data:`VALUE_MESSAGES` (P not symmetric with a positive diagonal, q, A/b non-finite, NaN bounds, lb > ub)."""
     n = P.shape[0]
     for i in range(n):
         for j in range(n):
@@ -53,7 +54,7 @@ def value_defect(P, q, A, b, lb, ub) -> int:
             if i == j:
                 if not (v > 0.0 and v < np.inf):
                     return 1
-            elif v != 0.0:
+            elif not (v == P[j, i] and abs(v) < np.inf):
                 return 1
     for i in range(n):
         if not np.isfinite(q[i]):
