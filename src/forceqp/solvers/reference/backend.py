@@ -2,11 +2,13 @@
 
     min ½ xᵀ P x + qᵀ x   s.t.   A x = b,   lb ≤ x ≤ ub                        (3.10)
 
-with P = diag(d), d > 0, A of m rows (possibly rank deficient) and a box that may be infinite
-per entry. Per step (:mod:`.step`): the dual semismooth Newton method on λ (:mod:`.dual_newton`),
-warm-started from the previous step's λ, certified by the KKT certificate
-(:mod:`.certificate`); when the equality misses the box, the least-squares compromise
-(:mod:`.least_squares`). Every call is checked by :mod:`forceqp.solvers.check` (the
+with P symmetric positive definite, A of m rows (possibly rank deficient) and a box that may be
+infinite per entry. Dispatch (:func:`.dense.solve_any`): for a diagonal P = diag(d), d > 0, per
+step (:mod:`.step`) the dual semismooth Newton method on λ (:mod:`.dual_newton`), warm-started
+from the previous step's λ, certified by the KKT certificate (:mod:`.certificate`); when the
+equality misses the box, the least-squares compromise (:mod:`.least_squares`). For a dense P
+the dual active-set method of :mod:`.dense`, warm-started from the previous step's active set,
+with the certificate and the compromise for the general objective. Every call is checked by :mod:`forceqp.solvers.check` (the
 structure here, the values inside the compiled step).
 """
 
@@ -20,7 +22,7 @@ import qpsolvers
 
 from ..base import Backend, StepSolution, Status
 from ..check import VALUE_MESSAGES, invalid_problem, structure_defect
-from .step import solve_step
+from .dense import NOT_PD, NOT_PD_MESSAGE, make_dense_workspace, solve_any
 from .workspace import (DEFECT, FALLBACK, INFEASIBLE, INVALID, ITERATIONS, KKT, NOT_CONVERGED,
                         RECORD, SOLVED, STAGE1_RESIDUAL, Workspace, X, Y, Z, forget,
                         make_workspace)
@@ -32,7 +34,8 @@ STATUS = {SOLVED: Status.OPTIMAL, INFEASIBLE: Status.INFEASIBLE, NOT_CONVERGED: 
 
 
 class ReferenceBackend(Backend):
-    """Exact solver of (3.10): dual semismooth Newton with exact line search, warm-started.
+    """Exact solver of (3.10): dual semismooth Newton with exact line search for a diagonal P,
+    the dual active-set method for a dense P; warm-started.
 
     Per step: ``optimal`` only when the KKT certificate of this step's problem holds
     (:func:`.certificate.certified`: dual residuals within ``cert_tol`` + their rounding
@@ -59,6 +62,7 @@ class ReferenceBackend(Backend):
         super().__init__(profile, **settings)
         self._ws: Workspace | None = None
         self._shape: tuple[int, int] | None = None
+        self._dwork = np.zeros((0, 0, 0))
         #: per workspace: (work, its record row, the answer rows x, y, z cut to n, m, n)
         self._views: tuple[np.ndarray, ...] = ()
 
@@ -66,6 +70,7 @@ class ReferenceBackend(Backend):
         """Forget the warm start (λ, the stage-1 working set, the infeasible flag)."""
         if self._ws is not None:
             forget(self._ws)
+            self._dwork[:] = 0.0
 
     def _workspace(self, m: int, n: int) -> None:
         s = self.settings
@@ -74,6 +79,7 @@ class ReferenceBackend(Backend):
                             check_tol=float(self.check_tol), warm_start=bool(s["warm_start"]))
         vec = ws.vec
         self._ws = ws
+        self._dwork = make_dense_workspace(m, n)
         self._views = (ws.work, vec[RECORD], vec[X, :n], vec[Y, :m], vec[Z, :n])
         self._shape = (m, n)
 
@@ -90,11 +96,14 @@ class ReferenceBackend(Backend):
             setup = _clock() - t0
         work, record, x, y, z = self._views
         t1 = _clock()
-        code = solve_step(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, work)
+        code = solve_any(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, work,
+                         self._dwork)
         ns = _clock() - t1
         rec = record.tolist()
         if code == INVALID:
-            return invalid_problem(problem, VALUE_MESSAGES[int(rec[DEFECT])])
+            defect = int(rec[DEFECT])
+            return invalid_problem(problem, NOT_PD_MESSAGE if defect == NOT_PD
+                                   else VALUE_MESSAGES[defect])
         if rec[FALLBACK]:
             info = {"fallback": True, "kkt": rec[KKT], "stage1_residual": rec[STAGE1_RESIDUAL]}
         else:
