@@ -1,8 +1,8 @@
 """The fuzz of every QP-solver backend at scale: ≥ 10 000 step problems in full mode.
 
-Same generator and oracle as tests/test_fuzz.py (:mod:`forceqp.fuzz`): the seven families
+Same generator and oracle as tests/test_fuzz.py (:mod:`forceqp.fuzz`): the eight families
 (feasible with inactive / active bounds, infeasible, near-singular θ, degenerate boxes, scaled
-b, bad input), every QP backend (reference, osqp, proxqp, clarabel, qpsolvers:<each
+b, dense P with a linear term (on ``fuzz.DENSE_BACKENDS`` only), bad input), every QP backend (reference, osqp, proxqp, clarabel, qpsolvers:<each
 installed>, rnn-converged), both profiles, fresh (a new backend per problem) and warm (one
 backend object over the whole interleaved sequence). Oracle: scipy's LP for r* (min over the
 box of ‖A x − b‖∞), DAQP / Clarabel called directly, KKT-checked, for x*.
@@ -10,7 +10,7 @@ box of ‖A x − b‖∞), DAQP / Clarabel called directly, KKT-checked, for x*
 Writes the counts (per backend × family: crashes / optimal-but-wrong (‖x − x*‖∞ > 1e-6) /
 false infeasible, and bad input accepted; then per backend × profile × mode) as Markdown to
 ``$FORCEQP_FUZZ_REPORT`` (default ``.benchmarks/fuzz_counts.md``), with the command's sizes and
-the machine. Full mode: 1430 problems per family (10 010); smoke mode (``FORCEQP_BENCH_SMOKE=1``
+the machine. Full mode: 1430 problems per family (11 440); smoke mode (``FORCEQP_BENCH_SMOKE=1``
 or ``--smoke``): 3 per family.
 
 Asserted after the file is written: the table covers every backend × family with the
@@ -30,7 +30,7 @@ from forceqp import fuzz
 from forceqp.solvers import CHECK_TOL
 
 SEED = 10
-PER_FAMILY_FULL = 1430  # × 7 families = 10 010 problems
+PER_FAMILY_FULL = 1430  # × 8 families = 11 440 problems
 PER_FAMILY_SMOKE = 3
 
 
@@ -55,7 +55,7 @@ def test_fuzz_counts(bench_cfg):
     for name in names:
         for profile in ("default", "high"):
             for mode in ("fresh", "warm"):
-                outcomes += fuzz.run(name, profile, mode, cases, oracles)
+                outcomes += fuzz.run(name, profile, mode, fuzz.cases_for(name, cases), oracles)
     wall = time.perf_counter() - t0
     table = fuzz.counts(outcomes, cases, oracles, CHECK_TOL)
     by_setting = fuzz.counts(outcomes, cases, oracles, CHECK_TOL, key=fuzz.by_setting)
@@ -85,6 +85,8 @@ def test_fuzz_counts(bench_cfg):
 
     for name in names:
         for fam in fuzz.FAMILIES:
+            if fam == "dense" and name not in fuzz.DENSE_BACKENDS:
+                continue
             assert table[(name, fam)]["solves"] == 4 * per_family, (name, fam)
     crashes = {k: r["crashes"] for k, r in table.items() if r["crashes"]}
     assert not crashes, crashes

@@ -1,11 +1,12 @@
 """A seeded fuzz of every QP-solver backend on step problems (3.10) built like the loop's.
 
 forceqp.fuzz generates the families (feasible with inactive / active bounds, infeasible,
-near-singular θ, degenerate boxes, scaled b, bad input) from the iiwa's kinematics, and the
+near-singular θ, degenerate boxes, scaled b, dense P with a linear term, bad input) from the iiwa's kinematics, and the
 oracle from scipy's LP (r*, feasibility) and DAQP / Clarabel called directly with a plain-numpy
 KKT check (x*). Every QP backend (forceqp.fuzz.qp_backends: reference, osqp, proxqp, clarabel,
 qpsolvers:<each installed>, rnn-converged), both profiles, fresh (a new backend per problem)
-and warm (one backend object over the whole interleaved sequence, bad input included).
+and warm (one backend object over the whole interleaved sequence, bad input included). The
+dense family runs on the backends of ``fuzz.DENSE_BACKENDS`` (``fuzz.cases_for``).
 
 Asserted for every backend:
 - no exception out of ``solve``;
@@ -29,7 +30,7 @@ from forceqp import fuzz
 from forceqp.solvers import CHECK_TOL
 
 SEED = 20261214
-PER_FAMILY = 40  # × 7 families = 280 problems
+PER_FAMILY = 40  # × 8 families = 320 problems
 BACKENDS = ["reference", "osqp", "proxqp", "clarabel", "qpsolvers:clarabel", "qpsolvers:daqp",
             "qpsolvers:highs", "qpsolvers:osqp", "qpsolvers:piqp", "qpsolvers:proxqp",
             "qpsolvers:quadprog", "qpsolvers:scs", "rnn-converged"]
@@ -75,7 +76,7 @@ def test_generator_is_seeded_and_families_are_what_they_say(fuzz_set):
 @pytest.mark.parametrize("name", BACKENDS)
 def test_fuzz(name, profile, mode, fuzz_set):
     cases, oracles = fuzz_set
-    out = fuzz.run(name, profile, mode, cases, oracles)
+    out = fuzz.run(name, profile, mode, fuzz.cases_for(name, cases), oracles)
     by_index = {c.index: c for c in cases}
     tol = CHECK_TOL[profile]
     crashes = [(o.index, o.family, o.error) for o in out if o.status == "crash"]

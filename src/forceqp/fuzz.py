@@ -5,7 +5,7 @@ suite (``benchmarks/test_fuzz.py``, ≥ 10 000 problems in full mode).
 
 Problems are built as the loop builds them: A = J(θ, a) of the iiwa (:mod:`forceqp.robot`) at
 a random θ, the escape-velocity box at θ (:mod:`forceqp.bounds`), P = 2I, q = 0
-(:func:`forceqp.problem.step_problem`). Families (:data:`FAMILIES`):
+(:func:`forceqp.problem.step_problem`), except in the ``dense`` family. Families (:data:`FAMILIES`):
 
 - ``inactive`` — b = A ω₀ with ω₀ well inside the box (feasible, bounds inactive);
 - ``active`` — ω₀ on one to three bounds and large (feasible, bounds active at the optimum);
@@ -17,9 +17,15 @@ a random θ, the escape-velocity box at θ (:mod:`forceqp.bounds`), P = 2I, q = 
   others; b = A ω₀ with ω₀ in that box (feasible);
 - ``scaled_b`` — b = s·A ω₀, ω₀ in the box, s = 10^U(−8, 2): tiny references (feasible) and
   large ones (feasible or not: the oracle decides);
+- ``dense`` — a problem of the inactive, active, infeasible or degenerate_box family with a
+  dense symmetric positive definite P (:func:`random_spd`: condition 10^U(0, 6), scale
+  10^U(−2, 1), like an arm's mass matrix or the relaxed block diag(M, 2ρI) without its
+  structure) and a linear term q (zero, or Gaussian with scale 10^U(−3, 1)); its feasibility
+  is the base family's (P and q do not change the feasible set). Drawn from its own stream
+  (seed, 20) so that the other families' problems do not depend on it;
 - ``bad_input`` — problems that break the step-problem contract (:mod:`.solvers.check`):
   A = None with b given, a 1-D A, a column-vector b, lb > ub by a gap of 10^U(−10, −4),
-  NaN in A, a non-positive or non-diagonal P, inequality rows G, h. Every backend must answer
+  NaN in A, a non-positive or non-symmetric P, inequality rows G, h. Every backend must answer
   these with status ``error`` (never ``optimal``, never an exception).
 
 The oracle (:func:`oracle`) calls no forceqp solver: r* = min over the box of ‖A x − b‖∞
@@ -41,7 +47,7 @@ from .problem import step_problem
 from .testing import is_feasible, random_box, random_configuration, random_jacobian
 
 FAMILIES: tuple[str, ...] = ("inactive", "active", "infeasible", "near_singular", "degenerate_box",
-                             "scaled_b", "bad_input")
+                             "scaled_b", "dense", "bad_input")
 
 #: r* (min over the box of ‖A x − b‖∞) at or below which the oracle calls a problem feasible
 #: (the reference's feasibility tolerance).
@@ -177,12 +183,65 @@ def bad_problem(rng: np.random.Generator, kind: str) -> qpsolvers.Problem:
         j = int(rng.integers(7))
         pr.P[j, j] = 0.0 if rng.random() < 0.5 else -2.0
     elif kind == "P_offdiagonal":
-        pr.P[0, 1] = pr.P[1, 0] = 0.5
+        pr.P[0, 1] = 0.5  # non-symmetric: bad for a diagonal and a dense P alike
     elif kind == "G_rows":
         pr.G, pr.h = np.eye(7), np.ones(7)
     else:  # pragma: no cover - programming error
         raise ValueError(f"unknown bad-input kind {kind!r}")
     return pr
+
+
+def random_spd(rng: np.random.Generator, n: int, cond: float, scale: float = 1.0) -> np.ndarray:
+    """Q diag(scale · 10^linspace(0, log10 cond)) Qᵀ with Q a random orthogonal matrix, made
+    exactly symmetric."""
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    P = (Q * (scale * np.logspace(0.0, np.log10(cond), n))) @ Q.T
+    return 0.5 * (P + P.T)
+
+
+def spd_sequence(seed: int, steps: int, n: int = 9, m: int = 3, cond: float = 1e4,
+                 rate: float = 2e-3) -> dict[str, np.ndarray]:
+    """A seeded, slowly varying sequence of dense step problems (arrays of shape (steps, ...)
+    keyed P, q, A, b, lb, ub): P_k = Q_k diag(10^linspace(0, log10 cond)) Q_kᵀ with
+    Q_{k+1} = expm(rate·S) Q_k (S a fixed random skew matrix), q_k, A_k and the target w_k
+    drifting sinusoidally, b_k = A_k w_k with w_k reaching 1.3× the box (active bounds, and
+    infeasible steps where A_k w = b_k leaves the box), box ±U(0.5, 1.5)."""
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng([seed, 21])
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    S = rng.standard_normal((n, n))
+    R = expm(rate * (S - S.T))
+    ev = np.logspace(0.0, np.log10(cond), n)
+    A0, A1 = rng.standard_normal((m, n)), rng.standard_normal((m, n))
+    q0, q1 = rng.standard_normal(n), rng.standard_normal(n)
+    w0, w1 = rng.uniform(-0.5, 0.5, n), rng.uniform(-1.0, 1.0, n)
+    ub = rng.uniform(0.5, 1.5, n)
+    lb = -rng.uniform(0.5, 1.5, n)
+    out = {k: [] for k in ("P", "q", "A", "b", "lb", "ub")}
+    for k in range(steps):
+        t = rate * k
+        P = (Q * ev) @ Q.T
+        out["P"].append(0.5 * (P + P.T))
+        out["q"].append(q0 + np.sin(3.0 * t) * q1)
+        Ak = A0 + 0.2 * np.sin(t) * A1
+        out["A"].append(Ak)
+        w = w0 + np.sin(5.0 * t) * w1 * 1.3 * np.where(w1 > 0, ub, -lb)
+        out["b"].append(Ak @ w)
+        out["lb"].append(lb.copy())
+        out["ub"].append(ub.copy())
+        Q = R @ Q
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _dense(rng):
+    base = ("inactive", "active", "infeasible", "degenerate_box")[int(rng.integers(4))]
+    pr, feas = _MAKERS[base](rng)
+    n = pr.q.shape[0]
+    pr.P = random_spd(rng, n, 10.0 ** rng.uniform(0.0, 6.0), 10.0 ** rng.uniform(-2.0, 1.0))
+    if rng.random() < 0.75:
+        pr.q = rng.standard_normal(n) * 10.0 ** rng.uniform(-3.0, 1.0)
+    return pr, feas
 
 
 _MAKERS = {"inactive": _inactive, "active": _active, "infeasible": _infeasible,
@@ -195,10 +254,14 @@ def generate(seed: int, per_family: int, families: Sequence[str] = FAMILIES) -> 
     The same (seed, per_family, families) always gives the same problems.
     """
     rng = np.random.default_rng(seed)
+    rng_dense = np.random.default_rng([seed, 20])
     out: list[FuzzCase] = []
     for k in range(per_family):
         for fam in families:
-            if fam == "bad_input":
+            if fam == "dense":
+                pr, feas = _dense(rng_dense)
+                out.append(FuzzCase(fam, len(out), pr, feas))
+            elif fam == "bad_input":
                 kind = BAD_KINDS[k % len(BAD_KINDS)]
                 out.append(FuzzCase(fam, len(out), bad_problem(rng, kind), None, kind))
             else:
@@ -336,6 +399,17 @@ def qp_backends() -> list[str]:
     qpsolvers solver, and rnn-converged."""
     return (["reference", "osqp", "proxqp", "clarabel"]
             + ["qpsolvers:" + s for s in sorted(qpsolvers.available_solvers)] + ["rnn-converged"])
+
+
+#: the backends that solve a dense P today: the ``dense`` family runs on these only
+#: (:func:`cases_for`) until every backend accepts the general objective (issue 20)
+DENSE_BACKENDS: tuple[str, ...] = ("reference",)
+
+
+def cases_for(name: str, cases: Sequence[FuzzCase]) -> list[FuzzCase]:
+    """The cases backend ``name`` is fuzzed on: all, less the ``dense`` family for a backend
+    not in :data:`DENSE_BACKENDS`."""
+    return [c for c in cases if c.family != "dense" or name in DENSE_BACKENDS]
 
 
 @dataclass

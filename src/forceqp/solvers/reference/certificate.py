@@ -1,7 +1,8 @@
 """The one KKT certificate of the step QP (3.10), compiled, and the rule that calls a step optimal.
 
 At (x, y, z_box), in the convention P x + q + Aᵀy + z_box = 0 (see :mod:`forceqp.solvers.base`)
-with P = diag(d), the residuals are (∞-norms)
+with P = diag(d) (a dense P: :func:`.dense.kkt_residuals_dense`, the same parts), the
+residuals are (∞-norms)
 
 - stationarity ‖P x + q + Aᵀy + z_box‖,
 - primal_eq ‖A x − b‖,
@@ -103,13 +104,16 @@ def kkt_certificate(problem: qpsolvers.Problem, x: np.ndarray, y: np.ndarray | N
                     z_box: np.ndarray | None) -> dict[str, float]:
     """The residuals of :data:`PARTS` of (3.10) at (x, y, z_box), and their ``max``.
 
-    P must be diagonal (the step problem's); a missing y (no equality rows), z_box, A or
-    bound counts as zeros / no rows / ±∞. Raises ValueError for a non-diagonal P.
+    A diagonal P is taken through its diagonal (:func:`kkt_residuals`), any other P as a dense
+    matrix (:func:`.dense.kkt_residuals_dense`, stationarity ‖P x + q + Aᵀy + z_box‖∞); a
+    missing y (no equality rows), z_box, A or bound counts as zeros / no rows / ±∞.
     """
+    from .dense import kkt_residuals_dense
+
     P = problem.P.toarray() if hasattr(problem.P, "toarray") else np.asarray(problem.P, dtype=float)
+    P = np.ascontiguousarray(P, dtype=float)
     d = np.ascontiguousarray(np.diagonal(P), dtype=float)
-    if np.count_nonzero(P - np.diag(d)):
-        raise ValueError("kkt_certificate needs the step problem's diagonal P")
+    diagonal = not np.count_nonzero(P - np.diag(d))
     x = np.ascontiguousarray(x, dtype=float)
     n = x.shape[0]
     q = np.zeros(n) if problem.q is None else np.ascontiguousarray(problem.q, dtype=float)
@@ -124,7 +128,10 @@ def kkt_certificate(problem: qpsolvers.Problem, x: np.ndarray, y: np.ndarray | N
     lb = np.full(n, -np.inf) if problem.lb is None else np.ascontiguousarray(problem.lb, dtype=float)
     ub = np.full(n, np.inf) if problem.ub is None else np.ascontiguousarray(problem.ub, dtype=float)
     parts = np.zeros(len(PARTS))
-    worst, _, _ = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
+    if diagonal:
+        worst, _, _ = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
+    else:
+        worst, _, _ = kkt_residuals_dense(P, q, A, b, lb, ub, x, y, z, parts)
     out = {name: float(v) for name, v in zip(PARTS, parts)}
     out["max"] = float(worst)
     return out

@@ -95,7 +95,12 @@ PIN = 15       # stage 2: (Aᵀ r)_i of the pinned coordinates (0: not pinned)
 B2 = 16        # stage 2: b₂ = A x₁
 R2 = 17        # stage 2: r = b − A x₁
 FIX2 = 18      # stage 2: its own working set
-N_DVEC = 19
+F1 = 19        # right-hand sides of the KKT solve
+F2 = 20
+XS = 21        # x_F of the KKT solve
+DXS = 22       # its refinement
+DLS = 23       # the refinement of λ
+N_DVEC = 24
 
 # --- slabs of dwork ------------------------------------------------------------------------
 LCH = 1        # Cholesky factor of P_FF (lower)
@@ -141,9 +146,51 @@ def cholesky_ok(P, Lm) -> bool:
     return True
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _kkt_solve(L, B, G, perm, nf, m, f1, f2, xs, ls, t1, t2):
+    """[P_FF A_Fᵀ; A_F 0] [xs; ls] = [f1; f2] through L (P_FF = L Lᵀ), B = L⁻¹A_Fᵀ and the
+    pivoted factor G of S = BᵀB (full rank): S ls = Bᵀ L⁻¹ f1 − f2, xs = L⁻ᵀ(L⁻¹ f1 − B ls)."""
+    for a in range(nf):
+        acc = f1[a]
+        for h in range(a):
+            acc -= L[a, h] * t1[h]
+        t1[a] = acc / L[a, a]
+    for k in range(m):
+        acc = -f2[k]
+        for a in range(nf):
+            acc += B[a, k] * t1[a]
+        t2[k] = acc
+    # ls = S⁻¹ t2 (Π S Πᵀ = G Gᵀ); pivot-ordered solution in xs[nf:] is avoided: use ls
+    for j in range(m):
+        acc = t2[int(perm[j])]
+        for h in range(j):
+            acc -= G[j, h] * ls[h]
+        ls[j] = acc / G[j, j]
+    for j in range(m - 1, -1, -1):
+        acc = ls[j]
+        for h in range(j + 1, m):
+            acc -= G[h, j] * ls[h]
+        ls[j] = acc / G[j, j]
+    for j in range(m):
+        t2[int(perm[j])] = ls[j]
+    for k in range(m):
+        ls[k] = t2[k]
+    for a in range(nf):
+        acc = t1[a]
+        for k in range(m):
+            acc -= B[a, k] * ls[k]
+        t1[a] = acc
+    for a in range(nf - 1, -1, -1):
+        acc = t1[a]
+        for h in range(a + 1, nf):
+            acc -= L[h, a] * xs[h]
+        xs[a] = acc / L[a, a]
+
+
 @njit(cache=True, error_model="numpy")
 def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
-    """The EQP of the working set ``fix`` (values ``fixv``) by (E1), (E2): x, λ, z out.
+    """The EQP of the working set ``fix`` (values ``fixv``) by (E1), (E2) with one step of iterative
+    refinement on the KKT system of the EQP: x, λ, z out.
 
     Returns EQP_OK; EQP_SINGULAR when S has rank m − 1 (its null vector w, ‖w‖∞ = 1, in
     dw[0, NULLW]; x, λ, z untouched); DEGENERATE when its rank is lower or P_FF is not
@@ -177,23 +224,21 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
                 L[a, a] = math.sqrt(acc)
             else:
                 L[a, cc] = acc / L[cc, cc]
-    # g = q_F + P_FW v_W → L⁻¹ g ;  c = b − A_W v_W
+    # g = q_F + P_FW v_W ;  c = b − A_W v_W
     for a in range(nf):
         ia = int(idx[a])
         acc = q[ia]
         for j in range(n):
             if fix[j] != 0.0:
                 acc += P[ia, j] * fixv[j]
-        for h in range(a):
-            acc -= L[a, h] * g[h]
-        g[a] = acc / L[a, a]
+        g[a] = acc
     for k in range(m):
         acc = b[k]
         for j in range(n):
             if fix[j] != 0.0:
                 acc -= A[k, j] * fixv[j]
         c[k] = acc
-    # B = L⁻¹ A_Fᵀ, S = Bᵀ B, rhs = −c − Bᵀ L⁻¹ g
+    # B = L⁻¹ A_Fᵀ, S = Bᵀ B
     for k in range(m):
         for a in range(nf):
             acc = A[k, int(idx[a])]
@@ -209,10 +254,6 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
             S[k, j] = acc
             S[j, k] = acc
         maxd = max(maxd, S[k, k])
-        acc = -c[k]
-        for a in range(nf):
-            acc -= B[a, k] * g[a]
-        c[k] = acc
     # pivoted Cholesky Π S Πᵀ = G Gᵀ (full symmetric trailing updates; m is small)
     for k in range(m):
         perm[k] = k
@@ -265,42 +306,37 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
         for j in range(m):
             w[int(perm[j])] = t1[j] / big
         return EQP_SINGULAR
-    # λ = S⁻¹ rhs, one refinement step
+    # [P_FF A_Fᵀ; A_F 0] [x_F; λ] = [−g; c], then one step of iterative refinement
+    f1 = V[F1]
+    f2 = V[F2]
+    xs = V[XS]
+    for a in range(nf):
+        f1[a] = -g[a]
+    for k in range(m):
+        f2[k] = c[k]
+    _kkt_solve(L, B, G, perm, nf, m, f1, f2, xs, lam, V[T1], V[T2])
+    for a in range(nf):
+        ia = int(idx[a])
+        acc = -g[a]
+        for bb in range(nf):
+            acc -= P[ia, int(idx[bb])] * xs[bb]
+        for k in range(m):
+            acc -= A[k, ia] * lam[k]
+        f1[a] = acc
+    for k in range(m):
+        acc = c[k]
+        for a in range(nf):
+            acc -= A[k, int(idx[a])] * xs[a]
+        f2[k] = acc
     t1 = V[T1]
     t2 = V[T2]
-    for k in range(m):
-        lam[k] = 0.0
-        t2[k] = c[k]
-    for rep in range(2):
-        for j in range(m):
-            acc = t2[int(perm[j])]
-            for h in range(j):
-                acc -= G[j, h] * t1[h]
-            t1[j] = acc / G[j, j]
-        for j in range(m - 1, -1, -1):
-            acc = t1[j]
-            for h in range(j + 1, m):
-                acc -= G[h, j] * t1[h]
-            t1[j] = acc / G[j, j]
-        for j in range(m):
-            lam[int(perm[j])] += t1[j]
-        if rep == 0:
-            for k in range(m):
-                acc = c[k]
-                for j in range(m):
-                    acc -= S[k, j] * lam[j]
-                t2[k] = acc
-    # x_F = −L⁻ᵀ(L⁻¹ g + B λ)
+    dx = V[DXS]
+    dl = V[DLS]
+    _kkt_solve(L, B, G, perm, nf, m, f1, f2, dx, dl, t1, t2)
     for a in range(nf):
-        acc = g[a]
-        for k in range(m):
-            acc += B[a, k] * lam[k]
-        t1[a] = -acc
-    for a in range(nf - 1, -1, -1):
-        acc = t1[a]
-        for h in range(a + 1, nf):
-            acc -= L[h, a] * t1[h]
-        t1[a] = acc / L[a, a]
+        t1[a] = xs[a] + dx[a]
+    for k in range(m):
+        lam[k] += dl[k]
     for i in range(n):
         if fix[i] != 0.0:
             x[i] = fixv[i]
