@@ -56,7 +56,7 @@ from .certificate import EPS64, certified
 from .least_squares import STAGE2_TOL, bvls
 from .step import solve_step
 from .workspace import (CERT_TOL, CHECK_TOL, DEFECT, FALLBACK, FEAS_TOL, INFEASIBLE, INVALID,
-                        ITERATIONS, KKT, MATRICES, MAX_ITER, N_INT, NOT_CONVERGED, PATTERN,
+                        ITERATIONS, KKT, LAM, MATRICES, MAX_ITER, N_INT, NOT_CONVERGED, PATTERN,
                         RECORD, SOLVED, STAGE1_RESIDUAL, STAGE1_X, VECTORS, WARM_START, X, Y, Z)
 
 #: EQP results of :func:`eqp`: solved; S singular of rank m − 1 (null vector in row NULLW)
@@ -766,3 +766,35 @@ def solve_any(P, q, A, b, lb, ub, work, dw):
     if is_diagonal(P):
         return solve_step(P, q, A, b, lb, ub, work)
     return solve_dense_step(P, q, A, b, lb, ub, work, dw)
+
+
+@njit(cache=True, error_model="numpy")
+def compromise_dense(P, q, A, b, lb, ub, maxit, work, dw):
+    """The compromise for a dense P (stage 1 cold, then :func:`stage2_dense`) into vec[X],
+    vec[LAM], vec[Z] of ``work``: the twin of :func:`.least_squares.compromise`.
+
+    Returns (code, iterations, ‖A x₁ − b‖∞, stage-1 success, stage-2 KKT max at b₂ = A x).
+    """
+    m, n = A.shape
+    vec = work[VECTORS]
+    mat = work[MATRICES:]
+    x1 = vec[STAGE1_X]
+    x = vec[X]
+    lam = vec[LAM]
+    z = vec[Z]
+    iw = np.empty((N_INT, n), dtype=np.int64)
+    it1 = bvls(A, b, lb, ub, x1, 20 * n + 50, vec[PATTERN], False, vec, mat, iw)
+    code, it2 = stage2_dense(P, q, A, b, lb, ub, x1, x, lam, z, maxit, dw)
+    r1 = residuals(A, b, lb, ub, x1)[0]
+    bmax = 0.0
+    for k in range(m):
+        bmax = max(bmax, abs(b[k]))
+    ok1 = it1 >= 0 or r1 <= 1e-13 * (1.0 + bmax)
+    b2 = dw[0, B2]
+    for k in range(m):
+        acc = 0.0
+        for i in range(n):
+            acc += A[k, i] * x[i]
+        b2[k] = acc
+    kkt = kkt_residuals_dense(P, q, A, b2, lb, ub, x, lam, z, dw[0, PARTS])[0]
+    return code, max(it1, 0) + it2, r1, ok1, kkt

@@ -452,7 +452,7 @@ def compromise(P, q, A, b, lb, ub, maxit, vec, mat):
 
 def least_squares_in_box(problem: qpsolvers.Problem) -> StepSolution:
     """The lexicographic least-squares compromise of (3.10) (module docstring), the loop's
-    fallback step.
+    fallback step; for a dense P the same two stages by :func:`.dense.compromise_dense`.
 
     Status ``optimal`` means stage 1 converged and stage 2 was solved to its KKT
     certificate (at b₂ = A x₁); y and z_box are the stage-2 multipliers. ``info`` holds
@@ -468,10 +468,17 @@ def least_squares_in_box(problem: qpsolvers.Problem) -> StepSolution:
     m, n = A.shape
     ws = make_workspace(m, n, max_iter=100, tol=0.0, cert_tol=0.0, feas_tol=0.0,
                         check_tol=0.0, warm_start=False)
-    code, it, r1, ok1, kkt = compromise(np.ascontiguousarray(P), np.ascontiguousarray(q),
-                                        np.ascontiguousarray(A), np.ascontiguousarray(b),
-                                        np.ascontiguousarray(lb), np.ascontiguousarray(ub),
-                                        100, ws.vec, ws.mat)
+    args = tuple(np.ascontiguousarray(v) for v in (P, q, A, b, lb, ub))
+    from .dense import (NOT_PD_MESSAGE, cholesky_ok, compromise_dense, is_diagonal,
+                        make_dense_workspace)
+
+    if is_diagonal(args[0]):
+        code, it, r1, ok1, kkt = compromise(*args, 100, ws.vec, ws.mat)
+    else:  # a dense P: the compromise of the dense path (its own PD check)
+        dw = make_dense_workspace(m, n)
+        if not (np.array_equal(args[0], args[0].T) and cholesky_ok(args[0], dw[1])):
+            return invalid_problem(problem, NOT_PD_MESSAGE)
+        code, it, r1, ok1, kkt = compromise_dense(*args, 100, ws.work, dw)
     x = ws.vec[X, :n].copy()
     y = ws.vec[LAM, :m].copy()
     z = ws.vec[Z, :n].copy()
