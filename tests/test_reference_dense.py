@@ -76,7 +76,7 @@ def rel_err(x, ref):
 
 def eqp_twin(P, q, A, b, fix, fixv):
     """The EQP of the working set by one dense solve of its KKT system; None if singular."""
-    n, m = q.shape[0], b.shape[0]
+    m = b.shape[0]
     F = fix == 0
     W = ~F
     x = np.where(W, fixv, 0.0)
