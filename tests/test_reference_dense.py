@@ -205,7 +205,7 @@ def test_eqp_matches_its_twin_on_random_working_sets():
 
 def test_eqp_reports_a_singular_working_set_with_its_null_vector():
     """m = 6, n = 7 with two bounds fixed: A_F has 5 columns, S has rank 5 = m − 1; the null
-    vector w has A_Fᵀ w = 0."""
+    vector w has A_Fᵀ w = 0 (the EQP is inconsistent: c = b − A_W v_W is not in range A_F)."""
     rng = np.random.default_rng(2)
     for _ in range(20):
         pr = dense_problem(rng, n=7, m=6)
@@ -216,7 +216,8 @@ def test_eqp_reports_a_singular_working_set_with_its_null_vector():
         dw = D.make_dense_workspace(6, 7)
         code = D.eqp(P, q, A, b, fix, fixv, np.zeros(7), np.zeros(6), np.zeros(7), dw)
         assert code == D.EQP_SINGULAR
-        w = dw[0, D.NULLW, :6]
+        assert dw[0, D.SCAL, 0] == 5
+        w = dw[D.NULLS, 0, :6]
         assert np.max(np.abs(w)) == pytest.approx(1.0)
         assert np.max(np.abs(A[:, 2:].T @ w)) <= 1e-10 * np.abs(A).max()
 
@@ -449,6 +450,29 @@ def test_panda_mass_matrix_along_a_path():
         else:
             assert sol.status is not Status.OPTIMAL
     assert ok >= 150
+
+
+def test_fixed_joints_leave_fewer_free_columns_than_rows():
+    """m = 6, n = 7 with lb = ub on two or three joints (the fuzz's degenerate box): S of the
+    cold working set is singular but the EQP consistent (b = A w0, w0 in the box): optimal
+    and the oracle's x (DAQP, else the unique feasible point), certificate at 1e-10 + floor."""
+    rng = np.random.default_rng(15)
+    be = ReferenceBackend()
+    for _ in range(40):
+        pr = dense_problem(rng, n=7, m=6, shrink=1.0)
+        k = int(rng.integers(2, 4))
+        w0 = rng.uniform(pr.lb, pr.ub)
+        fixed = rng.choice(7, size=k, replace=False)
+        pr.lb[fixed] = pr.ub[fixed] = w0[fixed]
+        pr.b = pr.A @ w0
+        sol = be.solve(pr)
+        assert sol.status is Status.OPTIMAL, sol.info
+        x, _, _, flag = daqp_solution(pr)
+        if flag in (1, 2):
+            assert rel_err(sol.x, x) <= 1e-8
+        else:  # a point: 6 equations, 7 − k unknowns
+            assert rel_err(sol.x, w0) <= 1e-8
+        assert fuzz.kkt_violation(pr, sol.x, sol.y, sol.z_box) <= 1e-9
 
 
 def test_relaxed_dense_problem():

@@ -18,8 +18,9 @@ solved by :func:`eqp` through the Cholesky factor P_FF = L Lᵀ and the Schur co
     S = Bᵀ B,   B = L⁻¹ A_Fᵀ,   S λ = −(b − A_W v_W) − Bᵀ L⁻¹ g,   g = q_F + P_FW v_W,    (E1)
     x_F = −L⁻ᵀ (L⁻¹ g + B λ),   z_W = −(P x + q + Aᵀ λ)_W,   z_F = 0,                    (E2)
 
-(S by a pivoted Cholesky factorisation, one refinement step), so that P x + q + Aᵀλ + z = 0
-holds by construction (forceqp's convention, z_i > 0 at ub_i, z_i < 0 at lb_i).
+(S by a pivoted Cholesky factorisation, one step of iterative refinement on the EQP's KKT
+system; a rank-deficient S with a consistent EQP takes the basic λ), so that
+P x + q + Aᵀλ + z = 0 holds by construction (forceqp's convention, z_i > 0 at ub_i, z_i < 0 at lb_i).
 
 **Dual active set** (:func:`dual_active_set`). Start from a dual-feasible working set (every
 z_i of W with its bound's sign): the previous step's W with its wrong-signed bounds dropped,
@@ -28,8 +29,8 @@ from the current point to the EQP of W ∪ {p at its bound} the point stays the 
 W ∪ {p at an intermediate value}, primal and dual quantities move affinely and z_p grows with
 the sign of its bound (the optimal value of the EQP is convex in the value of x_p). When some
 z_i of W would change sign first, the step stops there and i leaves W (partial step). When
-p's bound is linearly dependent on A and W (S singular with p fixed; null vector w,
-A_Fᵀw = 0), only the multipliers move, λ ← λ − t σ w / (Aᵀw)_p; if no z_i of W blocks this ray,
+p's bound is linearly dependent on A and W (the EQP with p fixed inconsistent, S singular;
+a null vector w, A_Fᵀw = 0, with (Aᵀw)_p ≠ 0), only the multipliers move, λ ← λ − t σ w / (Aᵀw)_p; if no z_i of W blocks this ray,
 the equality misses the box (Goldfarb–Idnani's infeasibility test). Each step keeps dual
 feasibility and raises the dual objective, so working sets do not repeat (finite; an
 iteration cap guards against ties under rounding).
@@ -59,7 +60,8 @@ from .workspace import (CERT_TOL, CHECK_TOL, DEFECT, FALLBACK, FEAS_TOL, INFEASI
                         ITERATIONS, KKT, LAM, MATRICES, MAX_ITER, N_INT, NOT_CONVERGED, PATTERN,
                         RECORD, SOLVED, STAGE1_RESIDUAL, STAGE1_X, VECTORS, WARM_START, X, Y, Z)
 
-#: EQP results of :func:`eqp`: solved; S singular of rank m − 1 (null vector in row NULLW)
+#: EQP results of :func:`eqp`: solved (S of any rank, the EQP consistent); inconsistent, S of
+#: rank r < m (its m − r null vectors in the NULLS slab, r in dw[0, SCAL, 0])
 EQP_OK = 0
 EQP_SINGULAR = 1
 #: the working set is degenerate beyond the method (rank of S < m − 1, or P_FF not positive)
@@ -72,6 +74,9 @@ NOT_PD_MESSAGE = "P must be symmetric positive definite"
 #: pivot of the Cholesky factorisation of S below which S counts as singular (relative to its
 #: largest diagonal entry)
 S_PIVOT_TOL = 1e-13
+#: ‖A_F x_F − c‖∞ (relative to 1 + its terms' magnitude) under which an EQP with a singular S
+#: is consistent
+CONSISTENT_TOL = 1e-11
 #: bound violation (relative to 1 + |bound|) under which a free coordinate counts as inside
 PRIMAL_TOL = 1e-13
 
@@ -83,7 +88,7 @@ LP_ = 3        # λ of the target EQP
 ZP = 4         # z of the target EQP
 GV = 5         # g = q_F + P_FW v_W, then L⁻¹ g
 CV = 6         # c = b − A_W v_W, then the right-hand side of (E1)
-NULLW = 7      # null vector w of S
+NULLW = 7      # the null vector w of S of the dual ray
 T1 = 8         # scratch
 T2 = 9         # scratch
 IDX = 10       # free coordinates (as floats)
@@ -100,14 +105,16 @@ F2 = 20
 XS = 21        # x_F of the KKT solve
 DXS = 22       # its refinement
 DLS = 23       # the refinement of λ
-N_DVEC = 24
+SCAL = 24      # scalars: [0] the rank of S at the last EQP
+N_DVEC = 25
 
 # --- slabs of dwork ------------------------------------------------------------------------
 LCH = 1        # Cholesky factor of P_FF (lower)
 BM = 2         # B = L⁻¹ A_Fᵀ (nf × m)
 SM = 3         # S (full, symmetric)
 LS = 4         # pivoted Cholesky factor of S (lower, in pivot order)
-N_DSLAB = 5
+NULLS = 5      # null vectors of S (rows) of an inconsistent EQP
+N_DSLAB = 6
 
 
 def make_dense_workspace(m: int, n: int) -> np.ndarray:
@@ -147,9 +154,10 @@ def cholesky_ok(P, Lm) -> bool:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _kkt_solve(L, B, G, perm, nf, m, f1, f2, xs, ls, t1, t2):
+def _kkt_solve(L, B, G, perm, nf, m, rank, f1, f2, xs, ls, t1, t2):
     """[P_FF A_Fᵀ; A_F 0] [xs; ls] = [f1; f2] through L (P_FF = L Lᵀ), B = L⁻¹A_Fᵀ and the
-    pivoted factor G of S = BᵀB (full rank): S ls = Bᵀ L⁻¹ f1 − f2, xs = L⁻ᵀ(L⁻¹ f1 − B ls)."""
+    pivoted factor G of S = BᵀB of rank ``rank``: S ls = Bᵀ L⁻¹ f1 − f2 (rank < m: the basic
+    solution, zero on the pivots past the rank), xs = L⁻ᵀ(L⁻¹ f1 − B ls)."""
     for a in range(nf):
         acc = f1[a]
         for h in range(a):
@@ -160,15 +168,17 @@ def _kkt_solve(L, B, G, perm, nf, m, f1, f2, xs, ls, t1, t2):
         for a in range(nf):
             acc += B[a, k] * t1[a]
         t2[k] = acc
-    # ls = S⁻¹ t2 (Π S Πᵀ = G Gᵀ); pivot-ordered solution in xs[nf:] is avoided: use ls
-    for j in range(m):
+    # ls = S⁻¹ t2 (Π S Πᵀ = G Gᵀ), in pivot order, then back to the natural order
+    for j in range(rank, m):
+        ls[j] = 0.0
+    for j in range(rank):
         acc = t2[int(perm[j])]
         for h in range(j):
             acc -= G[j, h] * ls[h]
         ls[j] = acc / G[j, j]
-    for j in range(m - 1, -1, -1):
+    for j in range(rank - 1, -1, -1):
         acc = ls[j]
-        for h in range(j + 1, m):
+        for h in range(j + 1, rank):
             acc -= G[h, j] * ls[h]
         ls[j] = acc / G[j, j]
     for j in range(m):
@@ -192,9 +202,11 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
     """The EQP of the working set ``fix`` (values ``fixv``) by (E1), (E2) with one step of iterative
     refinement on the KKT system of the EQP: x, λ, z out.
 
-    Returns EQP_OK; EQP_SINGULAR when S has rank m − 1 (its null vector w, ‖w‖∞ = 1, in
-    dw[0, NULLW]; x, λ, z untouched); DEGENERATE when its rank is lower or P_FF is not
-    positive definite.
+    Returns EQP_OK (S of rank r ≤ m: for r < m when A_F x_F = c holds to
+    :data:`CONSISTENT_TOL`, λ then the basic multiplier); EQP_SINGULAR when S has rank r < m
+    and the EQP is inconsistent (its m − r null vectors w, ‖w‖∞ = 1, in the rows of
+    dw[NULLS], r in dw[0, SCAL, 0]; x, λ, z untouched); DEGENERATE when P_FF is not positive
+    definite.
     """
     m, n = A.shape
     V = dw[0]
@@ -288,24 +300,6 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
         for i in range(j + 1, m):
             for h in range(j + 1, m):
                 G[i, h] -= G[i, j] * G[h, j]
-    if rank < m - 1:
-        return DEGENERATE
-    w = V[NULLW]
-    if rank == m - 1:
-        # null vector in pivot order: [−G₁₁⁻ᵀ g₂₁ᵀ; 1]
-        t1 = V[T1]
-        t1[m - 1] = 1.0
-        for j in range(m - 2, -1, -1):
-            acc = -G[m - 1, j]
-            for h in range(j + 1, m - 1):
-                acc -= G[h, j] * t1[h]
-            t1[j] = acc / G[j, j]
-        big = 0.0
-        for j in range(m):
-            big = max(big, abs(t1[j]))
-        for j in range(m):
-            w[int(perm[j])] = t1[j] / big
-        return EQP_SINGULAR
     # [P_FF A_Fᵀ; A_F 0] [x_F; λ] = [−g; c], then one step of iterative refinement
     f1 = V[F1]
     f2 = V[F2]
@@ -314,7 +308,7 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
         f1[a] = -g[a]
     for k in range(m):
         f2[k] = c[k]
-    _kkt_solve(L, B, G, perm, nf, m, f1, f2, xs, lam, V[T1], V[T2])
+    _kkt_solve(L, B, G, perm, nf, m, rank, f1, f2, xs, lam, V[T1], V[T2])
     for a in range(nf):
         ia = int(idx[a])
         acc = -g[a]
@@ -332,11 +326,45 @@ def eqp(P, q, A, b, fix, fixv, x, lam, z, dw):
     t2 = V[T2]
     dx = V[DXS]
     dl = V[DLS]
-    _kkt_solve(L, B, G, perm, nf, m, f1, f2, dx, dl, t1, t2)
+    _kkt_solve(L, B, G, perm, nf, m, rank, f1, f2, dx, dl, t1, t2)
     for a in range(nf):
         t1[a] = xs[a] + dx[a]
     for k in range(m):
         lam[k] += dl[k]
+    V[SCAL, 0] = rank
+    if rank < m:
+        # rank-deficient S: the EQP is consistent (x_F unique, λ the basic multiplier) when
+        # A_F x_F = c holds to rounding; otherwise its null vectors (pivot order
+        # [−G₁₁⁻ᵀ G₂₁ᵀ e_j; e_j], ‖·‖∞ = 1) into the NULLS slab
+        res = 0.0
+        scale = 0.0
+        for k in range(m):
+            acc = c[k]
+            mag = abs(c[k])
+            for a in range(nf):
+                t = A[k, int(idx[a])] * t1[a]
+                acc -= t
+                mag += abs(t)
+            res = max(res, abs(acc))
+            scale = max(scale, mag)
+        if res > CONSISTENT_TOL * (1.0 + scale):
+            NS = dw[NULLS]
+            t2 = V[T2]
+            for jn in range(m - rank):
+                for j in range(m):
+                    t2[j] = 0.0
+                t2[rank + jn] = 1.0
+                for j in range(rank - 1, -1, -1):
+                    acc = -G[rank + jn, j]
+                    for h in range(j + 1, rank):
+                        acc -= G[h, j] * t2[h]
+                    t2[j] = acc / G[j, j]
+                big = 0.0
+                for j in range(m):
+                    big = max(big, abs(t2[j]))
+                for j in range(m):
+                    NS[jn, int(perm[j])] = t2[j] / big
+            return EQP_SINGULAR
     for i in range(n):
         if fix[i] != 0.0:
             x[i] = fixv[i]
@@ -481,10 +509,18 @@ def dual_active_set(P, q, A, b, lb, ub, x, lam, z, fix, maxit, dw):
                 fix[jd] = 0.0
                 z[jd] = 0.0
             elif code == EQP_SINGULAR:
-                # dual ray: dλ = −σ w / (Aᵀw)_p, dz_i = σ (Aᵀw)_i / (Aᵀw)_p on W, x fixed
+                # dual ray: dλ = −σ w / (Aᵀw)_p, dz_i = σ (Aᵀw)_i / (Aᵀw)_p on W, x fixed;
+                # w the null vector of S with the largest |(Aᵀw)_p|
+                NS = dw[NULLS]
                 ap = 0.0
-                for k in range(m):
-                    ap += A[k, p] * w[k]
+                for jn in range(m - int(V[SCAL, 0])):
+                    acc = 0.0
+                    for k in range(m):
+                        acc += A[k, p] * NS[jn, k]
+                    if abs(acc) > abs(ap):
+                        ap = acc
+                        for k in range(m):
+                            w[k] = NS[jn, k]
                 if ap == 0.0:
                     return DEGENERATE, it
                 tmin = np.inf
