@@ -74,8 +74,29 @@ def rel_err(x, ref):
 # numpy twins
 
 
-def eqp_twin(P, q, A, b, fix, fixv):
-    """The EQP of the working set by one dense solve of its KKT system; None if singular."""
+def _pivots(S):
+    """The pivot order and rank of the kernel's pivoted Cholesky factorisation of S (largest
+    remaining Schur-complement diagonal first, stop at D.S_PIVOT_TOL · max diag S)."""
+    m = S.shape[0]
+    maxd = max(np.max(np.diag(S), initial=0.0), 0.0)
+    chosen, rest = [], list(range(m))
+    while rest:
+        if chosen:
+            C = S[np.ix_(chosen, chosen)]
+            Sc = S[np.ix_(rest, rest)] - S[np.ix_(rest, chosen)] @ np.linalg.solve(C, S[np.ix_(chosen, rest)])
+        else:
+            Sc = S[np.ix_(rest, rest)]
+        j = int(np.argmax(np.diag(Sc)))
+        if not Sc[j, j] > D.S_PIVOT_TOL * maxd:
+            break
+        chosen.append(rest.pop(j))
+    return chosen, rest
+
+
+def eqp_twin(P, q, A, b, fix, fixv, nulls=None):
+    """The EQP of the working set: one dense solve of its KKT system when A_F has full row
+    rank, else the basic multiplier on the kernel's pivots and the consistency test; None when
+    inconsistent (then ``nulls`` receives the kernel's null vectors of S)."""
     m = b.shape[0]
     F = fix == 0
     W = ~F
@@ -83,12 +104,31 @@ def eqp_twin(P, q, A, b, fix, fixv):
     g = q[F] + P[np.ix_(F, W)] @ x[W]
     c = b - A[:, W] @ x[W]
     nf = int(F.sum())
-    K = np.block([[P[np.ix_(F, F)], A[:, F].T], [A[:, F], np.zeros((m, m))]])
-    if np.linalg.matrix_rank(A[:, F], tol=1e-9 * max(1.0, np.abs(A).max())) < m:
-        return None
-    sol = np.linalg.solve(K, np.concatenate([-g, c]))
-    x[F] = sol[:nf]
-    lam = sol[nf:]
+    PFF, AF = P[np.ix_(F, F)], A[:, F]
+    S = AF @ np.linalg.solve(PFF, AF.T) if nf else np.zeros((m, m))
+    chosen, rest = _pivots(S)
+    if not rest:
+        K = np.block([[PFF, AF.T], [AF, np.zeros((m, m))]])
+        sol = np.linalg.solve(K, np.concatenate([-g, c]))
+        x[F], lam = sol[:nf], sol[nf:]
+    else:
+        lam = np.zeros(m)
+        rhs = (AF @ np.linalg.solve(PFF, -g) if nf else np.zeros(m)) - c
+        if chosen:
+            lam[chosen] = np.linalg.solve(S[np.ix_(chosen, chosen)], rhs[chosen])
+        xF = np.linalg.solve(PFF, -g - AF.T @ lam) if nf else np.zeros(0)
+        scale = np.max(np.abs(c) + np.abs(AF) @ np.abs(xF), initial=0.0)
+        if np.max(np.abs(AF @ xF - c)) > D.CONSISTENT_TOL * (1.0 + scale):
+            if nulls is not None:
+                nulls.clear()
+                for j in rest:
+                    w = np.zeros(m)
+                    w[j] = 1.0
+                    if chosen:
+                        w[chosen] = -np.linalg.solve(S[np.ix_(chosen, chosen)], S[chosen, j])
+                    nulls.append(w / np.max(np.abs(w)))
+            return None
+        x[F] = xF
     z = -(P @ x + q + A.T @ lam)
     z[F] = 0.0
     return x, lam, z
@@ -102,6 +142,7 @@ def dual_active_set_twin(P, q, A, b, lb, ub, fix, maxit=200):
     fixv = np.where(fix == -1, lb, np.where(fix == 1, ub, 0.0))
     fixv[lb == ub] = lb[lb == ub]
     fix[lb == ub] = 2
+    nulls: list[np.ndarray] = []
     sol = eqp_twin(P, q, A, b, fix, fixv)
     if sol is None:
         fix = np.where(lb == ub, 2.0, 0.0)
@@ -131,7 +172,7 @@ def dual_active_set_twin(P, q, A, b, lb, ub, fix, maxit=200):
             if it > maxit:
                 return D.NOT_CONVERGED, x, lam, z, fix
             act = [i for i in range(n) if fix[i] in (1, -1) and i != p]
-            sol = eqp_twin(P, q, A, b, fix, fixv)
+            sol = eqp_twin(P, q, A, b, fix, fixv, nulls)
             if sol is not None:
                 xp, lp, zp = sol
                 ts = [((fix[i] * z[i]) / (fix[i] * z[i] - fix[i] * zp[i]), i) for i in act if fix[i] * zp[i] < 0]
@@ -141,9 +182,7 @@ def dual_active_set_twin(P, q, A, b, lb, ub, fix, maxit=200):
                     break
                 x, lam, z = x + t * (xp - x), lam + t * (lp - lam), z + t * (zp - z)
             else:
-                Fp = (fix == 0)
-                _, s, vt = np.linalg.svd(A[:, Fp].T, full_matrices=True) if Fp.any() else (None, np.zeros(0), np.eye(A.shape[0]))
-                w = vt[-1]
+                w = max(nulls, key=lambda v: abs(A[:, p] @ v))  # first of equals, as the kernel
                 ap = A[:, p] @ w
                 dz = sig * (A.T @ w) / ap
                 ts = [((fix[i] * z[i]) / (-fix[i] * dz[i]), i) for i in act if fix[i] * dz[i] < 0]
@@ -270,6 +309,41 @@ def test_dense_certificate_matches_its_twin():
             np.abs(P) @ np.abs(x) + np.abs(q) + np.abs(A.T) @ np.abs(y)), rel=1e-12)
 
 
+def stage2_dense_twin(P, q, A, b, lb, ub, x1):
+    """The numpy twin of stage2_dense: pin the clearly signed stage-1 coordinates, the dual
+    active-set twin on b₂ = A x₁, the dual ray shift, the stage-2 acceptance; else the twin on
+    the unpinned box; returns (code, x, λ, z, which of the two answered)."""
+    n = q.shape[0]
+    b2 = A @ x1
+    r = b - b2
+    rn = np.linalg.norm(r)
+    lb2, ub2, pin = lb.copy(), ub.copy(), np.zeros(n)
+    for i in range(n):
+        if lb[i] < x1[i] < ub[i] or lb[i] == ub[i]:
+            continue
+        ai, thr = A[:, i] @ r, 1e-6 * np.linalg.norm(A[:, i]) * rn
+        if x1[i] <= lb[i] and ai < -thr:
+            lb2[i] = ub2[i] = lb[i]
+            pin[i] = ai
+        elif x1[i] >= ub[i] and ai > thr:
+            lb2[i] = ub2[i] = ub[i]
+            pin[i] = ai
+    code, x, lam, z, _ = dual_active_set_twin(P, q, A, b2, lb2, ub2, np.zeros(n))
+    if code == D.SOLVED:
+        ts = [z[i] / -pin[i] for i in range(n) if pin[i] < 0 and z[i] > 0]
+        ts += [-z[i] / pin[i] for i in range(n) if pin[i] > 0 and z[i] < 0]
+        lam = lam - max(ts, default=0.0) * r
+        z = np.where((lb < x) & (x < ub), 0.0, -(P @ x + q + A.T @ lam))
+        parts = kkt_parts_twin(P, q, A, b2, lb, ub, x, lam, z)
+        floor = 64 * np.finfo(float).eps * np.max(np.abs(P) @ np.abs(x) + np.abs(q) + np.abs(A.T) @ np.abs(lam))
+        if parts.max() <= 1e-10 + floor and floor <= 1e-10:
+            return D.SOLVED, x, lam, z, "pinned"
+    code, x, lam, z, _ = dual_active_set_twin(P, q, A, b2, lb, ub, np.zeros(n))
+    if code == D.SOLVED:
+        return code, x, lam, z, "plain"
+    return D.NOT_CONVERGED, x1, np.zeros(len(b)), np.zeros(n), "none"
+
+
 def stage2_twin(P, q, A, b, lb, ub, x1):
     """Stage 2 of the compromise for a dense P: the QP on A x = A x₁ by DAQP (the oracle of
     the kernel's first, pinned attempt and of its fallback alike: the same minimiser)."""
@@ -280,15 +354,15 @@ def stage2_twin(P, q, A, b, lb, ub, x1):
 
 def test_stage2_dense_against_daqp_on_the_stage1_face():
     """Infeasible problems: stage 1 (bounded least squares, scipy lsq_linear's A x₁), then
-    stage 2 = the QP on {A x = A x₁} ∩ box; SOLVED answers are DAQP's minimiser to 1e-7 and
-    pass the stage-2 certificate."""
+    stage 2 = the QP on {A x = A x₁} ∩ box: the kernel is its numpy twin (code, x, λ, z), and
+    SOLVED answers are DAQP's minimiser to 1e-7."""
     from scipy.optimize import lsq_linear
 
     from forceqp.solvers.reference.least_squares import bvls
     from forceqp.solvers.reference.workspace import N_INT, PATTERN, STAGE1_X
 
     rng = np.random.default_rng(5)
-    solved = 0
+    solved = pinned = 0
     for _ in range(60):
         pr = dense_problem(rng, shrink=4.0)
         P, q, A, b, lb, ub = _arrays(pr)
@@ -307,14 +381,22 @@ def test_stage2_dense_against_daqp_on_the_stage1_face():
         x, lam, z = np.zeros(n), np.zeros(m), np.zeros(n)
         code, _ = D.stage2_dense(P, q, A, b, lb, ub, x1, x, lam, z, 60, dw)
         xt, flag = stage2_twin(P, q, A, b, lb, ub, x1)
+        code_t, x_t, lam_t, z_t, how = stage2_dense_twin(P, q, A, b, lb, ub, x1)
+        assert code == code_t
+        assert rel_err(x, x_t) <= 1e-8
+        if how == "pinned":  # moderate multipliers: the same ones (the dual ray's smallest t)
+            assert rel_err(lam, lam_t) <= 1e-6 and rel_err(z, z_t) <= 1e-6
+            pinned += 1
         if code == D.SOLVED:
+            pr2 = qpsolvers.Problem(P, q, None, None, A, A @ x1, lb, ub)
+            assert fuzz.kkt_violation(pr2, x, lam, z) <= 1e-9
             assert flag in (1, 2)
             assert rel_err(x, xt) <= 1e-7
             assert np.max(np.abs(A @ x - A @ x1)) <= 1e-9 * (1 + np.abs(b).max())
             solved += 1
         else:
             assert np.array_equal(x, x1)
-    assert solved >= 30
+    assert solved >= 30 and pinned >= 15, (solved, pinned)
 
 
 # ---------------------------------------------------------------------------------------
