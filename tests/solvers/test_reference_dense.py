@@ -16,6 +16,7 @@ import qpsolvers
 
 from forceqp.bench import fuzz
 from forceqp.solvers.base import Status
+from forceqp.solvers.check import VALUE_MESSAGES
 from forceqp.solvers.reference import ReferenceBackend, kkt_certificate, least_squares_in_box
 from forceqp.solvers.reference import dense as D
 from forceqp.solvers.reference.certificate import PARTS
@@ -635,7 +636,7 @@ def test_bad_dense_p_is_a_clear_error():
         assert sol.status is Status.ERROR and sol.info["error"], name
         assert np.array_equal(sol.x, np.zeros(7))
         if name == "indefinite":
-            assert sol.info["error"] == D.NOT_PD_MESSAGE
+            assert sol.info["error"] == VALUE_MESSAGES[1]  # the one message of every backend
             assert least_squares_in_box(bad).status is Status.ERROR
     # the backend recovers: the next good problem is solved
     sol = be.solve(pr)
