@@ -12,6 +12,8 @@
     forceqp sweep SCENARIO --samples N --solvers ... [--laws ...] [--duration S] [--seed S] [--profile P]
                   [--jobs N | --scheduler ADDRESS] [--accuracy] [--quiet] --out DIR
     forceqp export SCENARIO [--duration S] [--dt S] [--solver NAME] [--profile P] --out FILE.npz
+    forceqp replay RUN_DIR [--out FILE.html]
+    forceqp diff A B [--fail-above rel=R,abs=E,timing=T] [--fail-on-missing] [--all]
 
 Every :class:`~forceqp.errors.ForceQPError` and every usage error prints one line on stderr
 and exits with status 2; files are written atomically, so nothing half-written is left.
@@ -34,7 +36,7 @@ import numpy as np
 
 from . import adaptation, solvers
 from .version import __version__
-from .bench import export, figures, matrix, replay, sweep
+from .bench import diff, export, figures, matrix, replay, sweep
 from .bench import io as fio
 from .bench.provenance import build_meta, now_iso
 from .bench.terminal import result_table
@@ -184,6 +186,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     cell = matrix.Cell(args.scenario, args.solver, args.profile, args.duration, args.dt, settings,
                       bool(args.relaxed))
     fio.check_writable_target(args.out)
+    if args.replay:  # the optional extra, checked before the run
+        replay.viewer_bundle_path()
     started = now_iso()
     row = matrix.run_cell(cell, args.out)
     out = Path(args.out)
@@ -265,6 +269,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
     out = args.out if args.out else replay.default_out(args.run_dir)
     path = replay.write_replay(args.run_dir, out, scenario=args.scenario, fps=args.fps)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def cmd_diff(args: argparse.Namespace) -> int:
+    """Two bench or run folders compared cell by cell (:mod:`forceqp.bench.diff`); exit 1
+    when the ``--fail-above`` gate (or ``--fail-on-missing``) fails."""
+    gate = diff.Gate.parse(args.fail_above) if args.fail_above is not None else None
+    d = diff.compare(args.a, args.b)
+    print(diff.format_diff(d, gate, show_all=args.all))
+    if gate is None and not args.fail_on_missing:
+        return 0
+    failed = d.failures(gate or diff.Gate(), fail_on_missing=args.fail_on_missing)
+    what = " and ".join(x for x in (str(gate) if gate else "", "--fail-on-missing" if args.fail_on_missing else "") if x)
+    if failed:
+        print(f"{PROG} diff: FAIL: {len(failed)} past {what}; first: {failed[0]}", file=sys.stderr)
+        return 1
+    print(f"{PROG} diff: pass ({what})")
     return 0
 
 
@@ -380,6 +401,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=_positive_float, default=replay.DEFAULT_FPS, metavar="N",
                    help=f"replay frames per simulated second (default {replay.DEFAULT_FPS:g})")
     p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("diff", help="compare two bench or run folders cell by cell (a CI gate with --fail-above)",
+                       description="Compare the summary.csv of two bench or run folders cell by cell on every "
+                                   "column: relative and absolute changes of numbers, timing columns as ratios "
+                                   "B/A, text exactly; rows matched on (scenario, solver, profile, adaptation"
+                                   "[, objective]). Exit 1 when --fail-above is given and a value is past it.")
+    p.add_argument("a", metavar="A", help="bench or run folder (or its summary.csv): the baseline")
+    p.add_argument("b", metavar="B", help="bench or run folder (or its summary.csv): the candidate")
+    p.add_argument("--fail-above", default=None, metavar="rel=R,abs=E,timing=T",
+                   help="fail (exit 1) when a number changes by more than R relative AND E absolute "
+                        "(either may be left out), any text changes (with rel or abs), or a timing "
+                        "value grows more than T-fold, e.g. rel=1e-6,abs=1e-9,timing=1.5")
+    p.add_argument("--fail-on-missing", action="store_true",
+                   help="also fail when a cell or a column is present in one side only")
+    p.add_argument("--all", action="store_true", help="list every differing value and every timing cell")
+    p.set_defaults(func=cmd_diff)
     return parser
 
 

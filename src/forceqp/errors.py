@@ -14,7 +14,9 @@ status 2 and prints ``str(error)`` as one line on stderr::
     │   └── SolverUnavailableError  a backend whose package is not installed
     ├── UnknownNameError       an unknown name in another registry (law, objective, ...)
     ├── OutputError            an output folder or file that cannot be written
-    └── ReplayError            a run that cannot be replayed
+    ├── ReplayError            a run that cannot be replayed
+    ├── DiffError              two results folders that cannot be compared (forceqp diff)
+    └── MissingExtraError      a command needs an optional dependency (an extra) not installed
 """
 
 from __future__ import annotations
@@ -91,3 +93,21 @@ class OutputError(ForceQPError, OSError):
 
 class ReplayError(ForceQPError, ValueError):
     """A run that cannot be replayed (missing trace, unknown scenario, robot without a model)."""
+
+
+class DiffError(ForceQPError, ValueError):
+    """Two results folders that cannot be compared: a missing folder or summary.csv, a file
+    that is not a summary, duplicate cells, no cell in common, a malformed ``--fail-above``."""
+
+
+class MissingExtraError(ForceQPError, ImportError):
+    """A command needs an optional dependency that is not installed; the message names the
+    extra that brings it (``pip install 'forceqp[replay]'``)."""
+
+    def __init__(self, what: str, package: str, extra: str) -> None:
+        self.what, self.package, self.extra = what, package, extra
+        super().__init__(f"{what} needs the {package} package, which is not installed: "
+                         f"pip install 'forceqp[{extra}]' (or pip install {package})")
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.what, self.package, self.extra))

@@ -27,6 +27,9 @@ rather than a separately inlined three.js: it comes from PyPI with three.js, orb
 lights and grid already put together (no npm, no vendored copy in this repository), it is the
 viewer Pinocchio users know, and building the scene in the page avoids meshcat's own route to
 a static page (``Visualizer.static_html()``), which needs a running ZeroMQ/web server.
+``meshcat`` is the optional extra ``forceqp[replay]`` (it brings IPython, pyngrok and pyzmq):
+only its bundle file is read, and without it the page is a :class:`MissingExtraError` naming
+the extra (:func:`viewer_bundle_path`).
 
 Which Pinocchio model draws the arm (:func:`kinematic_model`): the RobotModel's
 ``pinocchio_model(params)`` if it has one; for the D-H iiwa (whose ``model`` is built with unit
@@ -51,7 +54,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..errors import ReplayError
+from ..errors import MissingExtraError, ReplayError
 from ..scenario import shipped_scenarios
 from ..robots.iiwa_dh import IiwaKinematics, build_model
 from ..scenario.build import robot_model, true_params
@@ -302,17 +305,24 @@ def scene_data(trace: Any, scenario: Any, fps: float = DEFAULT_FPS, solver: str 
     }
 
 
-def _viewer_bundle() -> str:
-    """MeshCat's viewer bundle (three.js inside) as text; a clear error without meshcat.
+def viewer_bundle_path() -> Path:
+    """Where MeshCat's viewer bundle is (``meshcat/viewer/dist/main.min.js``), found without
+    importing ``meshcat`` (whose import starts ZeroMQ machinery).
 
-    The file is located without importing ``meshcat`` (whose import starts ZeroMQ machinery).
+    Raises:
+        MissingExtraError: meshcat (the extra ``forceqp[replay]``) is not installed.
     """
     import importlib.util
 
     spec = importlib.util.find_spec("meshcat")
     if spec is None or not spec.submodule_search_locations:
-        raise ReplayError("the replay page needs the meshcat package (pip install meshcat)")
-    bundle = Path(list(spec.submodule_search_locations)[0]) / "viewer" / "dist" / "main.min.js"
+        raise MissingExtraError("the replay page", "meshcat", "replay")
+    return Path(list(spec.submodule_search_locations)[0]) / "viewer" / "dist" / "main.min.js"
+
+
+def _viewer_bundle() -> str:
+    """MeshCat's viewer bundle (three.js inside) as text; a clear error without meshcat."""
+    bundle = viewer_bundle_path()
     try:
         text = bundle.read_text(encoding="utf-8")
     except OSError as exc:

@@ -10,7 +10,8 @@ A *plan* (bench: scenarios × backends × profiles; sweep: samples × backends) 
 - runs the rest on one executor (:func:`execute`): in this process for ``jobs = 1``, on
   ``jobs`` local worker processes (spawned, one BLAS/OpenMP thread each), or on a Dask
   ``distributed`` cluster (``scheduler="tcp://host:port"``, through
-  ``Client.get_executor()``),
+  ``Client.get_executor()``; ``distributed`` is the optional extra ``forceqp[dask]``, imported
+  only then — without it :class:`~forceqp.errors.MissingExtraError` names the extra),
 - and shows one progress display (:class:`Progress`, on stderr; ``quiet`` silences it).
 
 Task functions are plain top-level functions ``fn(spec) -> result`` (picklable, no file
@@ -41,7 +42,7 @@ from typing import Any, Callable, Mapping, Sequence, TextIO
 
 
 from . import io as fio
-from ..errors import OutputError
+from ..errors import MissingExtraError, OutputError
 from ..version import __version__
 
 
@@ -306,8 +307,10 @@ def _run_in_pool(make_executor: Callable[[], cf.Executor], tasks: list[Task], li
 
 
 def _connect(scheduler: str) -> Any:
-    from distributed import Client
-
+    try:
+        from distributed import Client
+    except ImportError:
+        raise MissingExtraError("--scheduler (a Dask cluster)", "distributed", "dask") from None
     try:
         return Client(scheduler, timeout="30s")
     except Exception as exc:
@@ -316,7 +319,7 @@ def _connect(scheduler: str) -> Any:
 
 def check_scheduler(scheduler: str | None) -> None:
     """Raise :class:`OutputError` now (before a plan writes anything) if ``scheduler`` is given
-    and cannot be reached."""
+    and cannot be reached, :class:`MissingExtraError` if ``distributed`` is not installed."""
     if scheduler:
         _connect(scheduler).close()
 
@@ -333,6 +336,8 @@ def execute(tasks: Sequence[Task], fn: Callable[[Any], Any], *, on_result: Calla
 
     Raises:
         OutputError: the Dask scheduler cannot be reached.
+        MissingExtraError: ``scheduler`` is given and ``distributed`` (``forceqp[dask]``) is
+            not installed.
     """
     global _REPORT
     tasks = list(tasks)
