@@ -171,7 +171,8 @@ class Diff:
         matched: the cells (keys) present in both, in A's order.
         only_a, only_b: cells present in one side only.
         columns_only_a, columns_only_b: columns present in one side only.
-        compared: number of values compared (matched cells × common non-key columns).
+        compared: number of non-timing values compared (matched cells × common non-key,
+            non-timing columns); the timing values are the matched cells × :attr:`timing`'s columns.
         changes: every value that differs (timing included), in A's row and column order.
         timing: per timing column, the ratios b / a over the matched cells.
     """
@@ -279,7 +280,7 @@ def compare(a: str | os.PathLike, b: str | os.PathLike) -> Diff:
                 only_a=tuple(k for k in ia if k not in ib), only_b=tuple(k for k in ib if k not in ia),
                 columns_only_a=tuple(c for c in sa.columns if c not in sb.columns),
                 columns_only_b=tuple(c for c in sb.columns if c not in sa.columns),
-                compared=len(matched) * len(common), changes=tuple(changes),
+                compared=len(matched) * (len(common) - len(timing)), changes=tuple(changes),
                 timing={c: tuple(v) for c, v in timing.items()})
 
 
@@ -390,7 +391,7 @@ def format_diff(d: Diff, gate: Gate | None = None, show_all: bool = False, limit
     n_timing = sum(1 for c in d.changes if c.kind == "timing")
     out = [f"A = {d.a}, B = {d.b}: {len(d.matched)} cells matched on ({', '.join(d.key)}), "
            f"{len(d.only_a)} only in A, {len(d.only_b)} only in B; {len(values)} of {d.compared} values "
-           f"differ; {n_timing} timing values differ"]
+           f"differ, {n_timing} of {len(d.matched) * len(d.timing)} timing values"]
 
     def table(changes: list[Change]) -> list[str]:
         shown = changes if show_all else changes[:limit]
