@@ -266,6 +266,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """A self-contained 3-D replay page of a run (:func:`forceqp.bench.replay.write_replay`)."""
+    replay.viewer_bundle_path()  # the optional extra first
     out = args.out if args.out else replay.default_out(args.run_dir)
     path = replay.write_replay(args.run_dir, out, scenario=args.scenario, fps=args.fps)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
