@@ -6,7 +6,7 @@
 reference's and the RNN's kernels through :mod:`.check`, which re-exports it);
 :func:`.base.eq_residual` and :func:`.base.box_violation` are its problem-level forms.
 :func:`box_gap` is the box part alone (also usable for any box: joint angles, velocities).
-This module imports nothing from the package, so :mod:`.base` and :mod:`.check` can both use it.
+This module imports nothing from the package, so :mod:`forceqp.solvers.base` and :mod:`forceqp.solvers.check` can both use it.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ def _answer(d, q, A, b, lb, ub, lam, x, u, y, z, vec, r, b_norm):
 
 @njit(cache=True, error_model="numpy")
 def solve_step(P, q, A, b, lb, ub, work):
-    """One step (module docstring) on the workspace array ``work`` (:mod:`.workspace`) with
+    """One step (module docstring) on the workspace array ``work`` (:mod:`forceqp.solvers.reference.workspace`) with
     the settings of its record row; the answer in vec[X], vec[Y], vec[Z], the report in the
     record. Returns SOLVED (optimal), INFEASIBLE, NOT_CONVERGED (inaccurate) or INVALID
     (record DEFECT: the code of :func:`forceqp.solvers.check.value_defect`)."""
