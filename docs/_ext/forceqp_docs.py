@@ -240,7 +240,7 @@ def scenario_keys() -> dict[str, KeyInfo]:
 
     def d_string(r, k, default=None, choices=None):
         rec(r, k, "string", default, default is None,
-            [f"one of {', '.join(repr(c) for c in choices)}"] if choices else [])
+            [f"one of {', '.join(repr(c) for c in dict.fromkeys(choices))}"] if choices else [])
 
     def d_boolean(r, k, default):
         rec(r, k, "boolean", default if default is not None else "by law", False)
@@ -314,7 +314,12 @@ def _scenario_reference() -> str:
         for ki in items:
             unit, meaning = KEY_DOCS[ki.key]
             req = True in ki.required and False not in ki.required
-            default = "—" if req else (" or ".join(ki.defaults) if ki.defaults else "(optional)")
+            default = "—" if req else (" or ".join(ki.defaults) if len(ki.defaults) <= 2 else
+                                       "depends on the model") if ki.defaults else "(optional)"
+            lengths = sorted(c for c in ki.checks if c.endswith(" entries") and c[0].isdigit())
+            if len(lengths) > 1:
+                ki.checks -= set(lengths)
+                ki.checks.add("one entry per joint")
             if True in ki.required and False in ki.required:
                 default += " (required in some cases)"
             cell = lambda s: s.replace("|", "\\|")  # noqa: E731
