@@ -353,6 +353,11 @@ class Controller:
         return self.record.fell_back
 
     @property
+    def adapt_skipped(self) -> int:
+        """1 when the last step's non-finite reading skipped the adaptation."""
+        return self.record.adapt_skipped
+
+    @property
     def eq_residual(self) -> float:
         """‖Aω − b‖∞ of the backend's last answer."""
         return self.record.eq_residual
