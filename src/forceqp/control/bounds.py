@@ -15,9 +15,15 @@ joint, clipped to the velocity limits,
 
 so the joint moves back towards its range as fast as the velocity limits allow. An empty
 box never reaches a solver.
+
+Acceleration-level bounds (``[controller] acceleration_bounds``, :func:`acceleration_box`):
+"box" intersects the escape box with ω_prev ± ā dt (ā the joint acceleration limits, rad/s²),
+"viable" adds the discrete-time position-viability bound; the result is never empty.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -63,3 +69,64 @@ def escape_velocity_bounds(
     escape_box(np.asarray(theta, float), np.asarray(theta_min, float), np.asarray(theta_max, float),
                 np.asarray(dtheta_min, float), np.asarray(dtheta_max, float), float(alpha), lb, ub)
     return lb, ub
+
+
+#: ``[controller] acceleration_bounds`` choices.
+ACCELERATION_BOUNDS = ("none", "box", "viable")
+
+
+@njit(cache=True)
+def acceleration_box(omega_prev, accel_max, dt, viable, theta, theta_min, theta_max, lb, ub):
+    """Intersect the escape box [lb, ub] (in place) with the acceleration-level bounds.
+
+    ``box`` (``viable`` False): the command may change by at most ā dt per period,
+
+        ω_prev − ā dt ≤ ω ≤ ω_prev + ā dt,          ω_prev the previous command.
+
+    ``viable`` (True) adds position viability: after holding ω over dt the joint must still be
+    able to stop before its angle limit decelerating at ā. From θ' = θ + ω dt with velocity ω
+    the stopping distance is ω²/(2ā), so θ + ω dt + ω²/(2ā) ≤ θ_max, i.e.
+
+        ω ≤ −ā dt + √((ā dt)² + 2ā (θ_max − θ)),     ω ≥ ā dt − √((ā dt)² + 2ā (θ − θ_min)),
+
+    the discrete-time form (Del Prete, "Joint position and velocity bounds in discrete-time
+    acceleration/torque control of robot manipulators", IEEE RA-L 3(1), 2018; Pink's
+    ``AccelerationLimit``) of the continuous-time ω ≤ √(2ā (θ_max − θ)); beyond a limit the
+    square root's argument is taken as (ā dt)² (the bound is then 0: stop, the escape box
+    drives the joint back). An infinite angle limit (a continuous joint) gives no bound.
+
+    Never empty: the escape box (with the viability bound where that leaves it non-empty) is
+    the safety constraint and wins. When it misses the acceleration interval
+    [ω_prev − ā dt, ω_prev + ā dt], both bounds are set to its point nearest that interval:
+    the command changes as fast as the box allows.
+    """
+    for i in range(lb.shape[0]):
+        lo, hi = lb[i], ub[i]
+        if viable:
+            a = accel_max[i]
+            adt = a * dt
+            if math.isfinite(theta_max[i]):
+                r = adt * adt + 2.0 * a * max(theta_max[i] - theta[i], 0.0)
+                vhi = -adt + math.sqrt(r)
+                if vhi < hi and vhi >= lo:
+                    hi = vhi
+                elif vhi < lo:
+                    hi = lo
+            if math.isfinite(theta_min[i]):
+                r = adt * adt + 2.0 * a * max(theta[i] - theta_min[i], 0.0)
+                vlo = adt - math.sqrt(r)
+                if vlo > lo and vlo <= hi:
+                    lo = vlo
+                elif vlo > hi:
+                    lo = hi
+        step = accel_max[i] * dt
+        alo, ahi = omega_prev[i] - step, omega_prev[i] + step
+        if alo > hi:
+            lo = hi
+        elif ahi < lo:
+            hi = lo
+        else:
+            lo = max(lo, alo)
+            hi = min(hi, ahi)
+        lb[i] = lo
+        ub[i] = hi

@@ -7,6 +7,12 @@ constant ε of (3.11a-b)), gamma_w, gamma_a (the adaptation gains Γ₁, Γ₂ o
 tangential_gain, orientation_gain (1/s, K_t, K_o of (3.9)), stiffness_range (N/m),
 damping_range (N·s/m), length_range (m), forgetting_time (s), contact_timeout (s),
 search_speed (m/s).
+
+The step QP's objective (:mod:`forceqp.control.objectives`): ``objective`` (a registered name,
+default the chapter's "velocity"), ``objective_gain`` κ (1/s for "repetitive"),
+``joint_weights`` (one per joint, "weighted"); the acceleration-level bounds
+(:mod:`forceqp.control.bounds`): ``acceleration_bounds`` "none", "box" or "viable" (the limits ā
+are the robot's, ``[robot] acceleration_limits``).
 """
 
 from __future__ import annotations
@@ -37,3 +43,7 @@ class ControllerConfig:
     search_speed: float = 0.05
     #: search for a lost contact (None: the law's default, ``Law.recovers_contact``)
     contact_recovery: bool | None = None
+    objective: str = "velocity"
+    objective_gain: float = 1.0
+    joint_weights: np.ndarray | None = None
+    acceleration_bounds: str = "none"

@@ -19,8 +19,12 @@ tool's x_k, ẋ_k, R_k and the force reading F_k:
    diverges for K̂d < dt·K̂p/2 (a stiff contact identified exactly, with a light damping). For
    every law but ``chapter`` the admittance therefore uses max(K̂d, dt·K̂p); ``chapter``
    keeps the chapter's (3.9) as printed;
-3. the escape-velocity box (§3.3.1, :mod:`forceqp.control.bounds`);
-4. the step problem (3.10) with A = J(θ_k, p̂), written in place (:mod:`forceqp.control.problem`);
+3. the escape-velocity box (§3.3.1, :mod:`forceqp.control.bounds`), intersected with the
+   acceleration-level bounds when ``acceleration_bounds`` is "box" or "viable" (ω_{k−1} ± ā dt
+   and position viability, ω_{k−1} the previous applied command, 0 after a reset);
+4. the step problem (3.10) with A = J(θ_k, p̂), written in place (:mod:`forceqp.control.problem`),
+   and its objective's P, q (:mod:`forceqp.control.objectives`; "velocity", the chapter's,
+   writes nothing: P = 2 I, q = 0);
 5. the backend's solve; for a QP-solver backend whose status is not ``optimal`` or whose
    output fails the controller's own check (‖Aω − b‖∞ or the box violation above the
    profile's check tolerance), the fallback's answer is applied (``fallback = 1``). The
@@ -51,7 +55,8 @@ from ..solvers.base import Backend, StepSolution, Status
 from ..solvers.check import residuals
 from ..solvers.fallback import make_fallback
 from .admittance import AdmittanceReference
-from .bounds import escape_box
+from . import objectives
+from .bounds import acceleration_box, escape_box
 from .config import ControllerConfig
 from .problem import RELAXED_RHO, StepProblemBuffer
 from .record import StepRecord
@@ -95,6 +100,9 @@ class Controller:
         params_range: projection box of p̂ as a (2, n_params) array (default: the config's
             ``length_range`` on every parameter).
         law: the adaptation law (default: the registry's ``config.adaptation``).
+        acceleration_limits: the joint acceleration limits ā (rad/s², one per joint), needed
+            when ``config.acceleration_bounds`` is not "none".
+        objective: the objective part (default: built from ``config.objective``).
     """
 
     def __init__(self, robot: RobotModel, params0: np.ndarray, plane_point: np.ndarray,
@@ -102,7 +110,8 @@ class Controller:
                  force: ForceProfile, config: ControllerConfig, rows: int, dt: float,
                  backend: Backend, fallback: str | Any = "reference", relaxed: bool = False,
                  rho: float = RELAXED_RHO, params_range: np.ndarray | None = None,
-                 law: Law | None = None) -> None:
+                 law: Law | None = None, acceleration_limits: np.ndarray | None = None,
+                 objective: objectives.Objective | None = None) -> None:
         self.robot, self.n, self.rows, self.dt = robot, robot.n, rows, float(dt)
         self.config = config
         self.path, self.force_profile = path, force
@@ -143,6 +152,7 @@ class Controller:
         self.solution: StepSolution | None = None
         self._reset_estimates()
         self.record = StepRecord(x_d=self.x_d, params_hat=self.param_law.a)
+        self._setup_objective(params0, acceleration_limits, objective)
 
     # -- state ----------------------------------------------------------------------------
     def _reset_estimates(self) -> None:
@@ -180,6 +190,7 @@ class Controller:
         if self.fallback is not None and hasattr(self.fallback, "reset"):
             self.fallback.reset()
         self._k = 0
+        self._start_objective(theta0)
         if rotation_d is None:
             self.robot.update(np.asarray(theta0, float))
             rotation_d = self.robot.rotation()
@@ -318,8 +329,13 @@ class Controller:
         rb = robot.limits
         escape_box(s.theta, rb.theta_min, rb.theta_max, rb.dtheta_min, rb.dtheta_max, ct.alpha,
                     self.lb, self.ub)
+        if self._accel is not None:
+            acceleration_box(self._omega_prev, self._accel, dt, self._viable, s.theta,
+                             rb.theta_min, rb.theta_max, self.lb, self.ub)
         robot.jacobian_at(self.param_law.a, self.rows, out=self._J)
         problem = self.buffer.update(self._J, b, self.lb, self.ub)
+        if not self.objective.constant:
+            self.objective.update(s.theta, self.param_law.a, self._P_joint, self._q_joint)
         # 5. solve, check, fallback
         try:
             sol = self.backend.solve(problem)
@@ -345,7 +361,44 @@ class Controller:
         r.status, r.fell_back, r.adapt_skipped = sol.status, fell_back, skipped
         r.contact_state = rec.state
         r.solve_ns, r.setup_ns = sol.solve_ns, sol.setup_ns
+        self._omega_prev[:] = omega
         return omega
+
+    # -- the objective and the acceleration-level bounds ----------------------------------
+    def _setup_objective(self, params0: np.ndarray, acceleration_limits: np.ndarray | None,
+                         objective: objectives.Objective | None) -> None:
+        """The objective part (``config.objective``) writing the joint block of the step
+        problem's P and q, and the acceleration limits ā when ``acceleration_bounds`` asks for
+        them (ValueError: an unknown choice, or bounds without limits)."""
+        ct, n = self.config, self.n
+        pr = self.buffer.problem
+        self._P_joint, self._q_joint = pr.P[:n, :n], pr.q[:n]  # views, made once
+        if objective is None:
+            objective = objectives.make(ct.objective, self.robot, np.asarray(params0, float),
+                                        ct.objective_gain, ct.joint_weights, rows=self.rows)
+        elif objective.n != n:
+            raise ValueError(f"the objective is for {objective.n} joints, the arm has {n}")
+        self.objective = objective
+        self._omega_prev = np.zeros(n)
+        mode = ct.acceleration_bounds
+        if mode not in ("none", "box", "viable"):
+            raise ValueError(f"acceleration_bounds must be 'none', 'box' or 'viable', got {mode!r}")
+        self._accel: np.ndarray | None = None
+        self._viable = mode == "viable"
+        if mode != "none":
+            if acceleration_limits is None:
+                raise ValueError(f"acceleration_bounds = {mode!r} needs the robot's acceleration "
+                                 "limits (none given)")
+            a = np.asarray(acceleration_limits, float)
+            if a.shape != (n,) or not np.all(np.isfinite(a)) or not np.all(a > 0):
+                raise ValueError(f"acceleration_limits must be {n} finite numbers > 0, got {a.tolist()}")
+            self._accel = a.copy()
+        self._start_objective(np.zeros(n))
+
+    def _start_objective(self, theta0: np.ndarray) -> None:
+        """A run starts at θ0: the objective's constant P, q; the previous command 0."""
+        self.objective.start(np.asarray(theta0, float), self._P_joint, self._q_joint)
+        self._omega_prev[:] = 0.0
 
     @property
     def fell_back(self) -> int:

@@ -84,6 +84,18 @@ class RobotModel(ABC):
     def regressor(self, omega: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Y(θ, ω) (3 × n_params) with J_pos(θ, p) ω = Y(θ, ω) p exactly."""
 
+    @property
+    def revolute(self) -> np.ndarray:
+        """One flag per joint: True for a revolute (or continuous) joint, False for a prismatic
+        one (the manipulability gradient's Jacobian derivative depends on it)."""
+        return np.ones(self.n, dtype=bool)
+
+    def configuration(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Write the configuration vector of :meth:`pinocchio_model` at θ into ``q`` (size the
+        model's nq) and return it: q = θ for an arm without continuous joints."""
+        q[:] = theta
+        return q
+
     def pinocchio_model(self, params: np.ndarray | None = None) -> "pin.Model":
         """A Pinocchio model of the arm with parameters p (default: the true ones) and its
         inertias, the frame :attr:`tool_frame` at the controlled point (the physics plant and

@@ -450,6 +450,16 @@ class UrdfRobot(RobotModel):
         _regressor(self._JK, omega, out)
         return out
 
+    @property
+    def revolute(self) -> np.ndarray:
+        """True per revolute or continuous joint of the chain, False per prismatic one."""
+        return self._kinds == KIND_REVOLUTE
+
+    def configuration(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Pinocchio's q of θ (a continuous joint is stored as cos θ, sin θ; size the model's nq)."""
+        _theta_to_q(np.asarray(theta, float), self._qi, self._unb, q)
+        return q
+
     def pinocchio_model(self, params: np.ndarray | None = None) -> pin.Model:
         """A Pinocchio model of this chain that puts the tool where x(θ, p) does.
 

@@ -16,6 +16,7 @@ import pinocchio as pin
 
 from .. import solvers
 from ..adaptation import get as get_law
+from ..control import objectives
 from ..control.controller import Controller
 from ..control.problem import RELAXED_RHO
 from ..errors import PlantError, ScenarioError, UnknownNameError
@@ -175,9 +176,15 @@ def controller(scenario: Scenario, solver: str | Backend = "reference", profile:
         raise ScenarioError(sc.source, "controller.adaptation", str(exc)) from None
     backend = build_backend(solver, profile, settings, sc.dt, ct.epsilon)
     robot = robot_model(sc) if robot is None else robot
+    try:  # an objective the arm cannot have (kinetic without inertias) is the scenario's fault
+        objective = objectives.make(ct.objective, robot, params_estimate(sc), ct.objective_gain,
+                                    ct.joint_weights, rows=sc.rows)
+    except ValueError as exc:
+        raise ScenarioError(sc.source, "controller.objective", str(exc)) from None
     return cls(robot, params_estimate(sc), sf.believed_point, sf.normal, sf.stiffness_estimate,
                sf.damping_estimate, sc.path, sc.force, ct, sc.rows, sc.dt, backend, law=law,
-               fallback=fallback, relaxed=relaxed, rho=rho, params_range=params_range(sc))
+               fallback=fallback, relaxed=relaxed, rho=rho, params_range=params_range(sc),
+               acceleration_limits=sc.robot.acceleration_limits, objective=objective)
 
 
 @dataclass

@@ -19,6 +19,13 @@ malformed URDF, an unknown frame, an unsupported joint type, a joint without a u
 limit, a θ0 of the wrong length (the message names the chain's joints) or outside the limits,
 ``lengths`` with a URDF model, and an initial estimate outside the parameters' projection box
 are ScenarioErrors.
+
+``[robot] acceleration_limits`` (rad/s², one positive entry per joint; default: the shipped
+robot's published values, :data:`forceqp.robots.registry.ROBOTS`, none for ``iiwa-dh`` and
+``urdf``) and ``[controller] objective`` (:mod:`forceqp.control.objectives`), ``objective_gain``,
+``joint_weights`` (one positive entry per joint; required by "weighted") and
+``acceleration_bounds`` ("none", "box", "viable"). Acceleration bounds on a robot without
+acceleration limits, or "weighted" without weights, are ScenarioErrors.
 """
 
 from __future__ import annotations
@@ -33,7 +40,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..adaptation import available as adaptation_laws
+from ..control.bounds import ACCELERATION_BOUNDS
 from ..control.config import ControllerConfig
+from ..control.objectives import OBJECTIVES
 from ..control.trajectory import (CirclePath, ConstantForce, ForceProfile, Path, PointsPath,
                                  RhodoneaPath, SineForce)
 from ..errors import RobotModelError, ScenarioError
@@ -238,8 +247,10 @@ def _parse_robot(top: _Reader) -> RobotSpec:
         _check_theta0(rr, theta0, theta_min, theta_max)
         lengths = rr.vector("lengths", 4, positive=True)
         lengths_est = rr.vector("lengths_estimate", 4, list(lengths), positive=True)
+        accel = _acceleration_limits(rr, 7, None)
         rr.finish()
-        return RobotSpec(theta0, theta_min, theta_max, dtheta_min, dtheta_max, lengths, lengths_est)
+        return RobotSpec(theta0, theta_min, theta_max, dtheta_min, dtheta_max, lengths, lengths_est,
+                         acceleration_limits=accel)
     for k in ("lengths", "lengths_estimate"):
         if rr.has(k):
             raise rr.err(k, f"only with model = 'iiwa-dh' (model '{model}' learns its joint "
@@ -279,6 +290,7 @@ def _parse_robot(top: _Reader) -> RobotSpec:
         raise rr.err("dtheta_max", f"joint(s) without a usable velocity limit (0 or missing) in "
                                    f"{path.name}: {', '.join(bad)}; give dtheta_min and dtheta_max")
     _check_theta0(rr, theta0, theta_min, theta_max, names)
+    accel = _acceleration_limits(rr, n, None if model == "urdf" else ROBOTS[model].acceleration_limits)
     rr.finish()
     params = chain.params.copy()
     estimate = params.copy()
@@ -291,7 +303,15 @@ def _parse_robot(top: _Reader) -> RobotSpec:
                      model=model, urdf=str(path), end_effector=end_effector,
                      tool_offset=tool_offset, base_position=base_position, base_rpy=base_rpy,
                      kinematic_error=kinematic_error, joint_names=names,
-                     param_names=chain.param_names, param_kinds=chain.param_kind)
+                     param_names=chain.param_names, param_kinds=chain.param_kind,
+                     acceleration_limits=accel)
+
+
+def _acceleration_limits(rr: _Reader, n: int, default) -> np.ndarray | None:
+    """``[robot] acceleration_limits``: n positive numbers (rad/s²), or the shipped default."""
+    if rr.has("acceleration_limits"):
+        return rr.vector("acceleration_limits", n, positive=True)
+    return None if default is None else np.array(default, dtype=float)
 
 
 def _check_param_ranges(top: _Reader, robot: RobotSpec, controller: "ControllerConfig") -> None:
@@ -309,6 +329,15 @@ def _check_param_ranges(top: _Reader, robot: RobotSpec, controller: "ControllerC
                                 f"outside its projection range [{lo[k]:.6g}, {hi[k]:.6g}] (a length keeps "
                                 "its URDF sign and its magnitude in controller.length_range)")
 
+
+
+def _check_acceleration(top: _Reader, robot: RobotSpec, controller: ControllerConfig) -> None:
+    """Acceleration-level bounds need the robot's acceleration limits."""
+    if controller.acceleration_bounds != "none" and robot.acceleration_limits is None:
+        raise ScenarioError(top.source, "controller.acceleration_bounds",
+                            f"{controller.acceleration_bounds!r} needs the robot's joint acceleration "
+                            f"limits, and model '{robot.model}' has none (its maker publishes none): "
+                            "give [robot] acceleration_limits (rad/s², one per joint)")
 
 
 def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
@@ -354,8 +383,9 @@ def _parse_force(top: _Reader) -> ForceProfile:
     return force
 
 
-def _parse_controller(top: _Reader, n_params: int = 4) -> ControllerConfig:
-    """``[controller]``; ``gamma_a`` has one entry per learnable kinematic parameter."""
+def _parse_controller(top: _Reader, n_params: int = 4, n_joints: int = 7) -> ControllerConfig:
+    """``[controller]``; ``gamma_a`` has one entry per learnable kinematic parameter,
+    ``joint_weights`` one per joint."""
     r = _table(top, "controller", False)
     d = ControllerConfig()
     if r is None:
@@ -388,7 +418,16 @@ def _parse_controller(top: _Reader, n_params: int = 4) -> ControllerConfig:
         contact_timeout=r.number("contact_timeout", d.contact_timeout, positive=True),
         search_speed=r.number("search_speed", d.search_speed, positive=True),
         contact_recovery=r.boolean("contact_recovery", None),  # None: by law (recovers_contact)
+        objective=r.string("objective", d.objective, tuple(OBJECTIVES)),
+        objective_gain=r.number("objective_gain", d.objective_gain, nonneg=True),
+        joint_weights=(r.vector("joint_weights", n_joints, positive=True)
+                       if r.has("joint_weights") else None),
+        acceleration_bounds=r.string("acceleration_bounds", d.acceleration_bounds,
+                                     ACCELERATION_BOUNDS),
     )
+    if c.objective == "weighted" and c.joint_weights is None:
+        raise r.err("objective", f"'weighted' needs joint_weights ({n_joints} positive numbers, "
+                                 "one per joint)")
     r.finish()
     return c
 
@@ -492,8 +531,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
 
     path = _parse_path(top, surface)
     force = _parse_force(top)
-    controller = _parse_controller(top, len(robot.lengths))
+    controller = _parse_controller(top, len(robot.lengths), len(robot.theta0))
     _check_param_ranges(top, robot, controller)
+    _check_acceleration(top, robot, controller)
     faults = _parse_faults(top)
     plant = _parse_plant(top, dt, len(robot.theta0))
     top.finish()

@@ -16,6 +16,7 @@ import numpy as np
 
 from .. import adaptation
 from ..control.config import ControllerConfig
+from ..control.objectives import OBJECTIVES
 from ..control.trajectory import ForceProfile, Path
 from ..errors import ScenarioError
 
@@ -47,6 +48,8 @@ class RobotSpec:
     joint_names: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 8))
     param_names: tuple[str, ...] = ("D1", "D3", "D5", "D7")
     param_kinds: tuple[str, ...] = ("length",) * 4
+    #: joint acceleration limits ā (rad/s², one per joint), None where the arm has none
+    acceleration_limits: np.ndarray | None = None
 
     @property
     def params(self) -> np.ndarray:
@@ -172,6 +175,21 @@ class Scenario:
                                 f"unknown adaptation law {name!r}; available: {', '.join(adaptation.LAWS)}")
         return dataclasses.replace(self, controller=dataclasses.replace(self.controller,
                                                                         adaptation=name))
+
+    def with_objective(self, name: str | None) -> "Scenario":
+        """The same scenario with ``[controller] objective = name`` (unchanged for None; an
+        unknown objective is a :class:`~forceqp.errors.ScenarioError` listing the registered
+        ones, as is "weighted" on a scenario without ``joint_weights``)."""
+        if name is None:
+            return self
+        if name not in OBJECTIVES:
+            raise ScenarioError(self.source, "controller.objective",
+                                f"unknown objective {name!r}; available: {', '.join(OBJECTIVES)}")
+        if name == "weighted" and self.controller.joint_weights is None:
+            raise ScenarioError(self.source, "controller.objective",
+                                "'weighted' needs joint_weights, which this scenario does not give")
+        return dataclasses.replace(self, controller=dataclasses.replace(self.controller,
+                                                                        objective=name))
 
     def with_overrides(self, duration: float | None = None, dt: float | None = None) -> "Scenario":
         """The same scenario with another duration and/or dt (validated)."""

@@ -9,7 +9,9 @@
     the hand is turned -pi/4 about the flange z axis, the TCP 0.1034 m along it.
   - Joint limits (same document): q_max = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525,
     2.8973], q_min = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973] rad;
-    velocity limits 2.1750 (A1-A4) and 2.6100 (A5-A7) rad/s.
+    velocity limits 2.1750 (A1-A4) and 2.6100 (A5-A7) rad/s; acceleration limits (URDF has no
+    tag for them: forceqp.robots.registry carries them) ddq_max = [15, 7.5, 10, 12.5, 15, 20,
+    20] rad/s^2.
   - Inertial parameters: Franka publishes none; masses and centres of mass of the links are the
     identified values of C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano, A. De Luca,
     "Dynamic identification of the Franka Emika Panda robot with retrieval of feasible
