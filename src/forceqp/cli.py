@@ -4,12 +4,15 @@
     forceqp scenarios                    shipped scenarios with their descriptions
     forceqp robots                       shipped robots: name, DOF, end-effector frame, source
     forceqp laws                         adaptation laws, one line each
+    forceqp objectives                   step-QP objectives, one line each with the math
     forceqp run SCENARIO --solver NAME [--profile default|high] [--duration S] [--dt S]
                 [--set key=value ...] [--relaxed] [--no-figures] --out DIR
-    forceqp bench [--scenarios ...] [--solvers ...] [--profile ...] [--laws ...] [--duration S] [--out DIR]
+    forceqp bench [--scenarios ...] [--solvers ...] [--profile ...] [--laws ...] [--objectives ...]
+                  [--duration S] [--out DIR]
                   [--jobs N | --scheduler ADDRESS] [--rerun] [--quiet] [--no-figures]
     forceqp plot DIR                     redraw the figures of a run or bench folder
-    forceqp sweep SCENARIO --samples N --solvers ... [--laws ...] [--duration S] [--seed S] [--profile P]
+    forceqp sweep SCENARIO --samples N --solvers ... [--laws ...] [--objectives ...] [--duration S]
+                  [--seed S] [--profile P]
                   [--jobs N | --scheduler ADDRESS] [--accuracy] [--quiet] --out DIR
     forceqp export SCENARIO [--duration S] [--dt S] [--solver NAME] [--profile P] --out FILE.npz
 
@@ -33,6 +36,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import adaptation, solvers
+from .control import objectives
 from .version import __version__
 from .bench import export, figures, matrix, replay, sweep
 from .bench import io as fio
@@ -172,6 +176,17 @@ def cmd_laws(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_objectives(args: argparse.Namespace) -> int:
+    """List the step-QP objectives (:func:`forceqp.control.objectives.available`), one line
+    each with its math."""
+
+    items = objectives.available()
+    w = max((len(n) for n in items), default=4)
+    for name, desc in items.items():
+        print(f"{name:<{w}}  {desc}")
+    return 0
+
+
 def _command_line(argv: Sequence[str]) -> str:
     return shlex.join([PROG, *argv])
 
@@ -208,7 +223,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     res = matrix.run_bench(scenarios=args.scenarios, solver_names=args.solvers, profiles=args.profile,
                           duration=args.duration, out=args.out, jobs=args.jobs, rerun=args.rerun,
                           quiet=args.quiet, figures=not args.no_figures, command=args.command_line,
-                          scheduler=args.scheduler, laws=args.laws)
+                          scheduler=args.scheduler, laws=args.laws,
+                          objective_names=args.objectives)
 
     report = Path(res.out) / "README.md"
     if not args.quiet:
@@ -230,7 +246,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     res = sweep.run_sweep(args.scenario, args.samples, args.solvers, args.out, duration=args.duration,
                           seed=args.seed, jobs=args.jobs, scheduler=args.scheduler, profile=args.profile,
                           quiet=args.quiet, accuracy=args.accuracy, command=args.command_line,
-                          laws=args.laws)
+                          laws=args.laws, objective_names=args.objectives)
     if not args.quiet:
         print(f"sweep: {res.ran} tasks run, {res.reused} reused, {time.monotonic() - t0:.1f} s; "
               f"wrote {Path(args.out) / 'sweep.csv'} and {Path(args.out) / 'robustness.csv'}",
@@ -291,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("laws", help="adaptation laws, one line each")
     p.set_defaults(func=cmd_laws)
 
+    p = sub.add_parser("objectives", help="step-QP objectives, one line each with the math")
+    p.set_defaults(func=cmd_objectives)
+
     p = sub.add_parser("run", help="one closed-loop run: trace.csv, summary.csv, meta.json, figures")
     p.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a TOML file")
     p.add_argument("--solver", required=True, metavar="NAME", help="backend (see `forceqp solvers`)")
@@ -316,6 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="settings profile(s) (default: default)")
     p.add_argument("--laws", nargs="+", default=None, metavar="LAW",
                    help="adaptation laws (see `forceqp laws`; default: each scenario's own)")
+    p.add_argument("--objectives", nargs="+", default=None, metavar="OBJECTIVE",
+                   help="step-QP objectives (see `forceqp objectives`; default: each scenario's own)")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S",
                    help="simulated time of every scenario (s); default: each scenario's")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results/)")
@@ -343,6 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solvers", nargs="+", required=True, metavar="NAME", help="backends to run")
     p.add_argument("--laws", nargs="+", default=None, metavar="LAW",
                    help="adaptation laws (see `forceqp laws`; default: the scenario's own)")
+    p.add_argument("--objectives", nargs="+", default=None, metavar="OBJECTIVE",
+                   help="step-QP objectives (see `forceqp objectives`; default: the scenario's own)")
     p.add_argument("--duration", type=_positive_float, default=None, metavar="S", help="override the duration (s)")
     p.add_argument("--seed", type=_non_negative_int, default=0, metavar="S", help="master seed (default 0)")
     p.add_argument("--profile", default="default", choices=PROFILES, help="settings profile (default: default)")

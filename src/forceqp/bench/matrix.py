@@ -7,7 +7,8 @@ outside the timed step). Cells are :class:`forceqp.bench.runner.Task` s: they ru
 Dask cluster with ``scheduler``), longest first, with one progress display. The worker only
 simulates (:func:`simulate_cell`); this process writes each cell's folder
 ``DIR/<scenario>/<solver>/`` (``<solver>@<profile>`` for a profile other than ``default``,
-``…+<law>`` for an adaptation law other than the scenario's own, ``--laws``; characters other
+``…+<law>`` for an adaptation law other than the scenario's own, ``--laws``, ``…~<objective>``
+for an objective other than the scenario's own, ``--objectives``; characters other
 than ``[A-Za-z0-9-_.@+]`` become ``_``), in this order, each file atomically:
 
     trace.csv     the trace, exactly :func:`forceqp.loop.recorder.columns` (n, n_params) of the arm
@@ -47,6 +48,7 @@ from .accuracy import AccuracyObserver
 from ..loop import Simulation
 from ..scenario.build import robot_model
 from .. import adaptation, solvers
+from ..control.objectives import get as get_objective
 from ..errors import SettingError
 from ..scenario import shipped_scenarios
 from . import figures as plots
@@ -77,19 +79,22 @@ class Cell:
     settings: Mapping[str, Any] = field(default_factory=dict)
     relaxed: bool = False
     law: str | None = None
+    objective: str | None = None
 
     @property
     def label(self) -> str:
         """Backend label in tables and legends: the solver, plus ``@profile`` if not default,
-        plus ``+law`` when the cell runs another adaptation law than its scenario's own."""
+        plus ``+law`` when the cell runs another adaptation law than its scenario's own, plus
+        ``~objective`` when it runs another objective than its scenario's own."""
         base = self.solver if self.profile == "default" else f"{self.solver}@{self.profile}"
-        return base if self.law is None else f"{base}+{self.law}"
+        base = base if self.law is None else f"{base}+{self.law}"
+        return base if self.objective is None else f"{base}~{self.objective}"
 
     def load(self) -> Any:
-        """The effective scenario: overrides and law applied."""
+        """The effective scenario: overrides, law and objective applied."""
 
-        return load_scenario(self.scenario).with_overrides(duration=self.duration,
-                                                           dt=self.dt).with_law(self.law)
+        return load_scenario(self.scenario).with_overrides(
+            duration=self.duration, dt=self.dt).with_law(self.law).with_objective(self.objective)
 
     def folder(self, scenario_name: str) -> str:
         return f"{runner.safe_name(scenario_name)}/{runner.safe_name(self.label)}"
@@ -191,12 +196,14 @@ def simulate_cell(cell: Cell) -> dict[str, Any]:
         "omega_sq": np.einsum("ij,ij->i", omega, omega),
     }
     row = metrics.summarize(trace, info, solver=cell.solver, profile=cell.profile,
-                            accuracy={"sol_err": derived["sol_err"], "obj_gap": derived["obj_gap"]})
+                            accuracy={"sol_err": derived["sol_err"], "obj_gap": derived["obj_gap"]},
+                            dynamics=metrics.dynamics_series(trace, sc))
     meta = {
         "label": cell.label,
         "solver": cell.solver,
         "profile": cell.profile,
         "law": cell.law,
+        "objective": cell.objective,
         "is_qp_solver": bool(sim.backend.is_qp_solver),
         "scenario_info": info,
         "settings": dict(trace.attrs.get("settings", {})),
@@ -248,13 +255,15 @@ class BenchResult:
 def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequence[str],
          duration: float | None = None, dt: float | None = None,
          settings: Mapping[str, Any] | None = None,
-         laws: Sequence[str] | None = None) -> list[tuple[Cell, Any]]:
+         laws: Sequence[str] | None = None,
+         objective_names: Sequence[str] | None = None) -> list[tuple[Cell, Any]]:
     """Validate everything the matrix needs and return its (cell, scenario) pairs.
 
     Loads every scenario and builds every backend once (unknown names, profiles, settings or
     laws raise their :class:`~forceqp.errors.ForceQPError` here, before anything is written).
     ``laws``: the adaptation-law axis (None: each scenario's own law); the order of the matrix
-    is scenario × backend × profile × law.
+    is scenario × backend × profile × law × objective. ``objective_names``: the objective axis
+    (None: each scenario's own; :mod:`forceqp.control.objectives`).
     """
 
     law_list: list[str | None] = [None]
@@ -265,6 +274,15 @@ def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequen
                 adaptation.get(law)
             except ValueError as exc:
                 raise SettingError(f"--laws: {exc}") from None
+
+    obj_list: list[str | None] = [None]
+    if objective_names:
+        obj_list = list(dict.fromkeys(objective_names))
+        for name in obj_list:
+            try:
+                get_objective(name)
+            except ValueError as exc:
+                raise SettingError(f"--objectives: {exc}") from None
 
     loaded = []
     for s in scenarios:
@@ -286,8 +304,12 @@ def plan(scenarios: Sequence[str], solver_names: Sequence[str], profiles: Sequen
             for p in profiles:
                 for law in law_list:
                     own = law is None or law == sc.controller.adaptation
-                    cell = Cell(s, name, p, duration, dt, dict(settings or {}), law=None if own else law)
-                    cells.append((cell, sc if own else sc.with_law(law)))
+                    for obj in obj_list:
+                        own_obj = obj is None or obj == sc.controller.objective
+                        cell = Cell(s, name, p, duration, dt, dict(settings or {}),
+                                    law=None if own else law, objective=None if own_obj else obj)
+                        eff = sc if own else sc.with_law(law)
+                        cells.append((cell, eff if own_obj else eff.with_objective(obj)))
     return cells
 
 
@@ -296,11 +318,13 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
               out: str | os.PathLike = "results", jobs: int | None = None, rerun: bool = False,
               quiet: bool = False, figures: bool = True, command: str | None = None,
               stream: TextIO | None = None, scheduler: str | None = None,
-              laws: Sequence[str] | None = None) -> BenchResult:
+              laws: Sequence[str] | None = None,
+              objective_names: Sequence[str] | None = None) -> BenchResult:
     """Run the matrix (see module docstring); return the rows and what ran.
 
     ``laws``: adaptation laws to run every (scenario, backend, profile) with (None: each
-    scenario's own; :mod:`forceqp.adaptation`).
+    scenario's own; :mod:`forceqp.adaptation`). ``objective_names``: objectives likewise (None:
+    each scenario's own; :mod:`forceqp.control.objectives`).
 
     ``jobs``: local worker processes (default 1: in this process); ``scheduler``: address of a
     Dask scheduler (``tcp://host:port``) to run the cells on instead (``jobs`` then caps the
@@ -320,7 +344,8 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
         raise ForceQPError(f"--jobs must be >= 1, got {jobs}")
     if jobs is None and not scheduler:
         jobs = 1
-    cells = plan(scenarios, solver_names, profiles, duration, laws=laws)
+    cells = plan(scenarios, solver_names, profiles, duration, laws=laws,
+                 objective_names=objective_names)
     fio.check_writable_target(out)
     runner.check_scheduler(scheduler)
     out = fio.ensure_dir(out)

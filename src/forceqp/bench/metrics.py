@@ -39,6 +39,20 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
 * qdot_track_err_max = max_k max_i |θ̇_k,i − ω_k−1,i| (trace column ``qdot_track_err``: the
   measured velocity against the command held over the previous period) over t ≥
   :data:`TRACK_SKIP_S` (0.1 s); 0 on the kinematic plant; NaN for a trace without the column;
+* accel_max_rad_s2 = max over steps k and joints i of |θ̇_k,i − θ̇_k−1,i| / dt with θ̇ the
+  trace's ``dtheta_i`` (the applied command, the kinematic plant's velocity) and θ̇_−1 = 0 (the
+  arm starts at rest); accel_violation_rad_s2 = max over k, i of |θ̈_k,i| − ā_i and 0 (0 without
+  acceleration limits ā, ``[robot] acceleration_limits``);
+* kinetic_energy_js = Σ_k ½ θ̇_kᵀ M(θ_k) θ̇_k dt (J·s), M the joint-space mass matrix of the
+  plant's TRUE arm (:class:`~forceqp.robots.dynamics.MassMatrix` with the true parameters), θ̇_k
+  the trace's ``dtheta_i`` (the velocity held over [t_k, t_k + dt) on the kinematic plant);
+  NaN without :func:`dynamics_series` or for an arm without inertias;
+* joint_drift_rad = ‖θ(t_s + T) − θ(t_s)‖₂ over one period T of a periodic path (a circle:
+  2π/|ω|; a rhodonea with an integer k: 2π/|ω|) from the settle time t_s (the scenario's
+  ``settle_time``), θ linearly interpolated between steps; NaN for another path or a run
+  shorter than t_s + T;
+* manipulability_min = min_k √det(J Jᵀ) of the true arm's task Jacobian (the task's m rows)
+  at θ_k (NaN without :func:`dynamics_series`);
 * kp_hat_final, kd_hat_final = the last step's estimates;
   lengths_err_final_m = ‖p̂_final − p_true‖∞ over the arm's learnable kinematic parameters
   (the chapter's four lengths on ``iiwa-dh``; the URDF placement components otherwise).
@@ -48,7 +62,8 @@ columns (``theta_1..theta_n``, ``a_hat_1..a_hat_n_params``, :func:`trace_dims`);
 the robot model's name (``iiwa-dh``, ``iiwa14``, ``panda``, ``ur5e``, or the URDF's robot name
 for ``model = "urdf"``); ``plant`` the scenario's ``[plant] type`` (``kinematic``, ``mujoco``);
 ``adaptation`` the adaptation law that ran (``[controller] adaptation``: ``chapter``,
-``normalized``, ``rls``).
+``normalized``, ``rls``); ``objective`` the step QP's objective (``[controller] objective``,
+:mod:`forceqp.control.objectives`).
 
 :func:`regressor_error` gives ‖Y â − ẋ‖² of Fig. 3.5g recomputed with the scenario's robot model.
 """
@@ -65,21 +80,24 @@ import pandas as pd
 from .criteria import CRITERIA
 from ..scenario.build import robot_model
 from ..robots import IiwaKinematics
+from ..robots.dynamics import MassMatrix
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
-    "scenario", "robot", "plant", "solver", "profile", "adaptation", "task", "dt", "duration", "steps",
+    "scenario", "robot", "plant", "solver", "profile", "adaptation", "objective", "task", "dt", "duration", "steps",
     "pos_rmse_m", "pos_err_max_m", "ori_rmse_rad", "force_rmse_n", "force_err_max_n", "impact_peak_n",
     "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
     "violation_steps", "infeasible_steps", "fallback_steps", "failures",
     "eq_residual_median", "eq_residual_max", "sol_err_median", "sol_err_max", "obj_gap_median",
     "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
-    "deadline_misses", "peak_qdot_norm", "qdot_track_err_max", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
+    "deadline_misses", "peak_qdot_norm", "qdot_track_err_max", "accel_max_rad_s2", "accel_violation_rad_s2",
+    "kinetic_energy_js", "joint_drift_rad", "manipulability_min", "kp_hat_final", "kd_hat_final", "lengths_err_final_m",
 )
 #: s after the first contact over which impact_peak_n is taken.
 IMPACT_WINDOW_S = 0.5
 #: s from the start skipped by qdot_track_err_max (the servos' start-up).
 TRACK_SKIP_S = 0.1
-STRING_COLUMNS = ("scenario", "robot", "plant", "solver", "profile", "adaptation", "task")
+STRING_COLUMNS = ("scenario", "robot", "plant", "solver", "profile", "adaptation", "objective",
+                  "task")
 INT_COLUMNS = ("steps", "violation_steps", "infeasible_steps", "fallback_steps", "failures",
                "deadline_misses")
 #: dtype of every summary column ("str", "int64" or "float64").
@@ -141,6 +159,10 @@ def scenario_info(scenario: Any) -> dict[str, Any]:
         "robot": robot_name(scenario),
         "plant": str(getattr(getattr(scenario, "plant", None), "type", "kinematic")),
         "adaptation": str(getattr(scenario.controller, "adaptation", "chapter")),
+        "objective": str(getattr(scenario.controller, "objective", "velocity")),
+        "acceleration_limits": (None if getattr(rb, "acceleration_limits", None) is None
+                                else [float(v) for v in rb.acceleration_limits]),
+        "path_period": path_period(scenario.path),
         "n": int(rb.n),
         "n_params": int(len(rb.lengths)),
         "param_names": [str(v) for v in rb.param_names],
@@ -161,6 +183,69 @@ def scenario_info(scenario: Any) -> dict[str, Any]:
         "stiffness": float(sf.stiffness),
         "damping": float(sf.damping),
     }
+
+
+def path_period(path: Any) -> float | None:
+    """The period T (s) of a periodic path: 2π/|ω| for a circle and for a rhodonea with an
+    integer k; None otherwise (points, a non-integer k, ω = 0)."""
+    kind = getattr(path, "type", "")
+    omega = float(getattr(path, "omega", 0.0) or 0.0)
+    if omega == 0.0 or kind not in ("circle", "rhodonea"):
+        return None
+    if kind == "rhodonea" and float(path.petals_k) != round(float(path.petals_k)):
+        return None
+    return 2.0 * math.pi / abs(omega)
+
+
+def dynamics_series(trace: Any, scenario: Any) -> dict[str, np.ndarray]:
+    """Per step, with the scenario's TRUE arm: ``kinetic_energy_j`` = ½ θ̇_kᵀ M(θ_k) θ̇_k (J;
+    NaN for an arm without inertias) and ``manipulability`` = √det(J_t J_tᵀ) of the task rows
+    J_t of J(θ_k, p) (θ̇_k the trace's ``dtheta_i``). Rows after a non-finite θ are NaN."""
+    robot = robot_model(scenario)
+    p = np.asarray(scenario.robot.params, float)
+    rows = int(scenario.rows)
+    try:
+        mass: MassMatrix | None = MassMatrix(robot, p)
+    except ValueError:
+        mass = None
+    theta = np.column_stack([np.asarray(trace[c], float) for c in joint_columns(trace, "theta_")])
+    dtheta = np.column_stack([np.asarray(trace[c], float) for c in joint_columns(trace, "dtheta_")])
+    steps = theta.shape[0]
+    energy = np.full(steps, np.nan)
+    manip = np.full(steps, np.nan)
+    J = np.zeros((rows, robot.n))
+    for k in range(steps):
+        if not (np.isfinite(theta[k]).all() and np.isfinite(dtheta[k]).all()):
+            break
+        robot.update(theta[k])
+        robot.jacobian_at(p, rows, out=J)
+        manip[k] = math.sqrt(max(float(np.linalg.det(J @ J.T)), 0.0))
+        if mass is not None:
+            energy[k] = mass.kinetic_energy(theta[k], dtheta[k])
+    return {"kinetic_energy_j": energy, "manipulability": manip}
+
+
+def acceleration_stats(omega: np.ndarray, dt: float, limits: Sequence[float] | None) -> tuple[float, float]:
+    """(max_k,i |ω_k,i − ω_k−1,i|/dt with ω_−1 = 0, max(max_k,i |θ̈_k,i| − ā_i, 0) or 0 without
+    limits); NaN, NaN for an empty trace."""
+    if omega.shape[0] == 0:
+        return math.nan, math.nan
+    acc = np.abs(np.diff(omega, axis=0, prepend=np.zeros((1, omega.shape[1])))) / dt
+    peak = float(np.max(acc))
+    if limits is None:
+        return peak, 0.0
+    excess = acc - np.asarray(limits, float)[None, :]
+    return peak, max(float(np.max(excess)), 0.0)
+
+
+def joint_drift(t: np.ndarray, theta: np.ndarray, t_s: float, period: float | None) -> float:
+    """‖θ(t_s + T) − θ(t_s)‖₂ with θ interpolated linearly in t (NaN without a period or when
+    the trace ends before t_s + T)."""
+    if period is None or t.size == 0 or t_s + period > t[-1] + 1e-9 or t_s < t[0]:
+        return math.nan
+    a = np.array([np.interp(t_s, t, theta[:, i]) for i in range(theta.shape[1])])
+    b = np.array([np.interp(t_s + period, t, theta[:, i]) for i in range(theta.shape[1])])
+    return float(np.linalg.norm(b - a))
 
 
 def tangential_error(trace: Any, normal: Sequence[float]) -> np.ndarray:
@@ -235,7 +320,8 @@ def _median(v: np.ndarray) -> float:
 
 def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
               accuracy: Mapping[str, np.ndarray] | None = None,
-              setup_us: float | None = None) -> dict[str, Any]:
+              setup_us: float | None = None,
+              dynamics: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
     """One summary.csv row (a dict with exactly :data:`SUMMARY_COLUMNS`) for a run.
 
     Args:
@@ -244,6 +330,8 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         solver, profile: the backend's name and settings profile.
         accuracy: ``{"sol_err": array, "obj_gap": array}`` per step (None → NaN columns).
         setup_us: backend setup time; default ``trace.attrs["setup_us"]`` or NaN.
+        dynamics: :func:`dynamics_series` of the run (None → NaN kinetic_energy_js and
+            manipulability_min).
     """
     t = np.asarray(trace["t"], float)
     steps = int(t.size)
@@ -277,6 +365,18 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         track = _max(np.asarray(trace["qdot_track_err"], float)[t >= TRACK_SKIP_S - 1e-9])
     else:
         track = math.nan
+    dt = float(info["dt"])
+    accel_max, accel_violation = acceleration_stats(omega, dt, info.get("acceleration_limits"))
+    if dynamics is not None:
+        ke = np.asarray(dynamics["kinetic_energy_j"], float)[:steps]
+        kinetic = float(np.sum(ke) * dt) if steps else math.nan
+        manip = np.asarray(dynamics["manipulability"], float)[:steps]
+        manip_min = float(np.min(manip)) if steps else math.nan
+    else:
+        kinetic = manip_min = math.nan
+    th = joint_columns(trace, "theta_")
+    theta = np.column_stack([np.asarray(trace[c], float) for c in th]) if steps else np.zeros((0, n))
+    drift = joint_drift(t, theta, float(info["settle_time"]), info.get("path_period"))
     if setup_us is None:
         attrs = getattr(trace, "attrs", {}) or {}
         setup_us = float(attrs.get("setup_us", math.nan))
@@ -303,6 +403,7 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "solver": str(solver),
         "profile": str(profile),
         "adaptation": str(info.get("adaptation", "chapter")),
+        "objective": str(info.get("objective", "velocity")),
         "task": str(info["task"]),
         "dt": float(info["dt"]),
         "duration": float(info["duration"]),
@@ -333,6 +434,11 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "deadline_misses": int(np.count_nonzero(step_us > CRITERIA.deadline_us)),
         "peak_qdot_norm": qdot_peak,
         "qdot_track_err_max": track,
+        "accel_max_rad_s2": accel_max,
+        "accel_violation_rad_s2": accel_violation,
+        "kinetic_energy_js": kinetic,
+        "joint_drift_rad": drift,
+        "manipulability_min": manip_min,
         "kp_hat_final": last["kp_hat"],
         "kd_hat_final": last["kd_hat"],
         "lengths_err_final_m": lengths_err,

@@ -174,16 +174,19 @@ class SweepTask:
     profile: str
     accuracy: bool = False      # run the per-step accuracy check against ``reference``
     law: str | None = None      # adaptation law replacing the scenario's own (None: its own)
+    objective: str | None = None  # objective replacing the scenario's own (None: its own)
 
     @property
     def key(self) -> str:
-        return f"{self.sample.index}/{self.solver}" + (f"/{self.law}" if self.law else "")
+        return (f"{self.sample.index}/{self.solver}" + (f"/{self.law}" if self.law else "")
+                + (f"/~{self.objective}" if self.objective else ""))
 
     @property
     def record(self) -> str:
         """The task's record under the sweep folder."""
         law = f"+{runner.safe_name(self.law)}" if self.law else ""
-        return f"tasks/{self.sample.index:06d}-{runner.safe_name(self.solver)}{law}.json"
+        obj = f"_{runner.safe_name(self.objective)}" if self.objective else ""
+        return f"tasks/{self.sample.index:06d}-{runner.safe_name(self.solver)}{law}{obj}.json"
 
     @property
     def adaptation(self) -> str:
@@ -208,7 +211,8 @@ def error_row(task: SweepTask, message: str) -> dict[str, Any]:
     sc = task.scenario
     row = _base_row(task)
     row.update({"scenario": sc.name, "solver": task.solver, "profile": task.profile,
-                "adaptation": task.adaptation, "task": sc.task, "dt": sc.dt, "duration": sc.duration, "diverged": 0,
+                "adaptation": task.adaptation,
+                "objective": task.objective or str(sc.controller.objective), "task": sc.task, "dt": sc.dt, "duration": sc.duration, "diverged": 0,
                 "success": 0, "error": message or "error"})
     return row
 
@@ -219,7 +223,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     try:
-        sc = task.sample.apply(task.scenario).with_law(task.law)
+        sc = task.sample.apply(task.scenario).with_law(task.law).with_objective(task.objective)
         acc = None
         if task.accuracy:
 
@@ -229,7 +233,8 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         row = _base_row(task)
         accuracy = None if acc is None else {"sol_err": acc.sol_err, "obj_gap": acc.obj_gap}
         row.update(metrics.summarize(trace, metrics.scenario_info(sc), solver=task.solver,
-                                     profile=task.profile, accuracy=accuracy))
+                                     profile=task.profile, accuracy=accuracy,
+                                     dynamics=metrics.dynamics_series(trace, sc)))
         kp, kd = float(row.get("kp_hat_final", math.nan)), float(row.get("kd_hat_final", math.nan))
         row["kp_err_rel_final"] = abs(kp - task.sample.stiffness) / task.sample.stiffness
         row["kd_err_rel_final"] = abs(kd - task.sample.damping) / task.sample.damping
@@ -276,7 +281,8 @@ def sweep_table(rows: Iterable[dict[str, Any]], n: int = 7, n_params: int = 4):
     df["error"] = df["error"].fillna("").astype(str)
     for c in ("sample", "seed", "diverged", "success"):
         df[c] = df[c].astype("int64")
-    return df.sort_values(["sample", "solver", "adaptation"], kind="stable").reset_index(drop=True)
+    return df.sort_values(["sample", "solver", "adaptation", "objective"],
+                          kind="stable").reset_index(drop=True)
 
 
 #: Metrics summarised in robustness.csv (median and worst); "worst" is the maximum.
@@ -303,17 +309,19 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
 
 
 def robustness_table(sweep):
-    """robustness.csv from a sweep DataFrame: one row per (solver, adaptation law) (module
-    docstring)."""
+    """robustness.csv from a sweep DataFrame: one row per (solver, adaptation law, objective)
+    (module docstring)."""
 
     if "adaptation" not in sweep.columns:  # a sweep table from before the laws: the chapter's law
         sweep = sweep.assign(adaptation="chapter")
+    if "objective" not in sweep.columns:  # from before the objectives: the chapter's (3.6)
+        sweep = sweep.assign(objective="velocity")
     out = []
-    for (solver, law), g in sweep.groupby(["solver", "adaptation"], sort=True):
+    for (solver, law, obj), g in sweep.groupby(["solver", "adaptation", "objective"], sort=True):
         n, k = len(g), int(g["success"].sum())
         lo, hi = wilson_interval(k, n)
         rec: dict[str, Any] = {
-            "solver": solver, "adaptation": law, "n": n, "successes": k, "success_rate": k / n if n else math.nan,
+            "solver": solver, "adaptation": law, "objective": obj, "n": n, "successes": k, "success_rate": k / n if n else math.nan,
             "success_ci_low": lo, "success_ci_high": hi,
             "errors": int((g["error"] != "").sum()), "diverged": int(g["diverged"].sum()),
             "mean_fallback_steps": float(pd.to_numeric(g["fallback_steps"], errors="coerce").mean()),
@@ -344,7 +352,8 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
               duration: float | None = None, seed: int = 0, jobs: int | None = None,
               scheduler: str | None = None, profile: str = "default", quiet: bool = True,
               accuracy: bool = False, task_fn: Callable[[SweepTask], dict[str, Any]] = run_task,
-              command: str | None = None, laws: Sequence[str] | None = None) -> SweepResult:
+              command: str | None = None, laws: Sequence[str] | None = None,
+              objective_names: Sequence[str] | None = None) -> SweepResult:
     """Run a Monte Carlo sweep; write ``out/sweep.csv``, ``out/robustness.csv`` and
     ``out/READING.md`` (the generated reading, :mod:`forceqp.bench.robustness_report`).
 
@@ -362,6 +371,8 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
         command: the command line to quote in READING.md (default: rebuilt from the arguments).
         laws: adaptation laws to run every (sample, solver) with (None: the scenario's own;
             :mod:`forceqp.adaptation`); the law a row ran is its ``adaptation`` column.
+        objective_names: objectives likewise (None: the scenario's own;
+            :mod:`forceqp.control.objectives`); a row's is its ``objective`` column.
 
     Raises:
         ScenarioError, UnknownSolverError, SettingError, OutputError (nothing written then).
@@ -386,6 +397,16 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
             except ValueError as exc:
                 raise SettingError(f"--laws: {exc}") from None
         law_list = [None if law == sc.controller.adaptation else law for law in laws]
+    obj_list: list[str | None] = [None]
+    if objective_names:
+        if len(set(objective_names)) != len(objective_names):
+            raise SettingError(f"an objective is listed twice: {' '.join(objective_names)}")
+        for name in objective_names:
+            try:
+                sc.with_objective(name)
+            except ValueError as exc:
+                raise SettingError(f"--objectives: {exc}") from None
+        obj_list = [None if o == sc.controller.objective else o for o in objective_names]
     jobs = None if jobs is None else _int_arg(jobs, "jobs", 1)
     seed = _int_arg(seed, "seed", 0)
     out = Path(out)
@@ -398,8 +419,9 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
     store = runner.Store(out)
     tasks = [runner.Task(key=st.key, record=st.record, fingerprint=fp, spec=st, weight=sc.steps,
                          label=f"sample {st.sample.index} {st.solver}")
-             for st in (SweepTask(sc, smp, name, profile, bool(accuracy), law)
-                        for smp in draw_samples(sc, samples, seed) for name in solvers for law in law_list)]
+             for st in (SweepTask(sc, smp, name, profile, bool(accuracy), law, obj)
+                        for smp in draw_samples(sc, samples, seed) for name in solvers
+                        for law in law_list for obj in obj_list)]
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     for t in tasks:
@@ -426,6 +448,7 @@ def run_sweep(scenario: Scenario | str, samples: int, solvers: Sequence[str], ou
         command = (f"forceqp sweep {scenario if isinstance(scenario, str) else sc.name} "
                    f"--samples {samples} --solvers {' '.join(solvers)}"
                    + (f" --laws {' '.join(laws)}" if laws else "")
+                   + (f" --objectives {' '.join(objective_names)}" if objective_names else "")
                    + (f" --duration {duration:g}" if duration is not None else "")
                    + f" --seed {seed} --profile {profile} --out {out}")
     wall = time.monotonic() - t_start if todo else None
