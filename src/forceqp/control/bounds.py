@@ -76,49 +76,56 @@ ACCELERATION_BOUNDS = ("none", "box", "viable")
 
 
 @njit(cache=True)
-def acceleration_box(omega_prev, accel_max, dt, viable, theta, theta_min, theta_max, lb, ub):
+def acceleration_box(omega_prev, accel_max, dt, viable, theta, theta_min, theta_max, alpha, lb, ub):
     """Intersect the escape box [lb, ub] (in place) with the acceleration-level bounds.
 
     ``box`` (``viable`` False): the command may change by at most ā dt per period,
 
         ω_prev − ā dt ≤ ω ≤ ω_prev + ā dt,          ω_prev the previous command.
 
-    ``viable`` (True) adds position viability: after holding ω over dt the joint must still be
-    able to stop before its angle limit decelerating at ā. From θ' = θ + ω dt with velocity ω
-    the stopping distance is ω²/(2ā), so θ + ω dt + ω²/(2ā) ≤ θ_max, i.e.
+    ``viable`` (True) adds position viability (Del Prete, "Joint position and velocity bounds
+    in discrete-time acceleration/torque control of robot manipulators", IEEE RA-L 3(1), 2018;
+    Pink's ``AccelerationLimit``): the joint must always be able to keep within its limits
+    decelerating at ā. Without the escape box that is ω ≤ √(2ā d) (d = θ_max − θ, the
+    continuous-time stopping condition), and after holding ω over one period
+    d − ω dt ≥ ω²/(2ā), i.e. ω ≤ −ā dt + √((ā dt)² + 2ā d) in discrete time. The escape box
+    (rate α) makes the joint slow down before the limit: following its edge ω = α d takes a
+    deceleration α ω = α² d, within ā for d ≤ d* = ā/α² (speed c = ā/α). So the viable set is
+    the escape box's edge below d* and, above it, the states that can brake at ā onto the
+    edge's point (d*, c): ω² − c² ≤ 2ā (d − ω dt − d*), i.e. (2ā d* = 2c²)
 
-        ω ≤ −ā dt + √((ā dt)² + 2ā (θ_max − θ)),     ω ≥ ā dt − √((ā dt)² + 2ā (θ − θ_min)),
+        ω ≤ −ā dt + √((ā dt)² + 2ā d − c²)          for d > d*,
 
-    the discrete-time form (Del Prete, "Joint position and velocity bounds in discrete-time
-    acceleration/torque control of robot manipulators", IEEE RA-L 3(1), 2018; Pink's
-    ``AccelerationLimit``) of the continuous-time ω ≤ √(2ā (θ_max − θ)); beyond a limit the
-    square root's argument is taken as (ā dt)² (the bound is then 0: stop, the escape box
-    drives the joint back). An infinite angle limit (a continuous joint) gives no bound.
+    which tends to the stopping bound above as α → ∞; symmetrically at θ_min. The bound is
+    applied where it is inside the escape box; an infinite limit (continuous joint) gives none.
 
-    Never empty: the escape box (with the viability bound where that leaves it non-empty) is
-    the safety constraint and wins. When it misses the acceleration interval
-    [ω_prev − ā dt, ω_prev + ā dt], both bounds are set to its point nearest that interval:
-    the command changes as fast as the box allows.
+    Never empty: the escape box is the safety constraint and wins. Where the viability bound
+    falls below the escape box, or the box misses [ω_prev − ā dt, ω_prev + ā dt], both bounds
+    are set to the box's point nearest it.
     """
     for i in range(lb.shape[0]):
         lo, hi = lb[i], ub[i]
         if viable:
             a = accel_max[i]
             adt = a * dt
+            c = a / alpha
+            dstar = c / alpha
             if math.isfinite(theta_max[i]):
-                r = adt * adt + 2.0 * a * max(theta_max[i] - theta[i], 0.0)
-                vhi = -adt + math.sqrt(r)
-                if vhi < hi and vhi >= lo:
-                    hi = vhi
-                elif vhi < lo:
-                    hi = lo
+                d = theta_max[i] - theta[i]
+                if d > dstar:
+                    vhi = -adt + math.sqrt(adt * adt + 2.0 * a * d - c * c)
+                    if vhi < lo:
+                        hi = lo
+                    elif vhi < hi:
+                        hi = vhi
             if math.isfinite(theta_min[i]):
-                r = adt * adt + 2.0 * a * max(theta[i] - theta_min[i], 0.0)
-                vlo = adt - math.sqrt(r)
-                if vlo > lo and vlo <= hi:
-                    lo = vlo
-                elif vlo > hi:
-                    lo = hi
+                d = theta[i] - theta_min[i]
+                if d > dstar:
+                    vlo = adt - math.sqrt(adt * adt + 2.0 * a * d - c * c)
+                    if vlo > hi:
+                        lo = hi
+                    elif vlo > lo:
+                        lo = vlo
         step = accel_max[i] * dt
         alo, ahi = omega_prev[i] - step, omega_prev[i] + step
         if alo > hi:

@@ -21,7 +21,10 @@ tool's x_k, ẋ_k, R_k and the force reading F_k:
    keeps the chapter's (3.9) as printed;
 3. the escape-velocity box (§3.3.1, :mod:`forceqp.control.bounds`), intersected with the
    acceleration-level bounds when ``acceleration_bounds`` is "box" or "viable" (ω_{k−1} ± ā dt
-   and position viability, ω_{k−1} the previous applied command, 0 after a reset);
+   and position viability, ω_{k−1} the previous applied command, 0 after a reset); with these
+   bounds on, the applied command is clipped to the box, so that an answer a backend accepts
+   within its tolerance (box violation ≤ the check tolerance) never commands more than ā
+   (the trace's ``box_violation`` keeps the backend's own);
 4. the step problem (3.10) with A = J(θ_k, p̂), written in place (:mod:`forceqp.control.problem`),
    and its objective's P, q (:mod:`forceqp.control.objectives`; "velocity", the chapter's,
    writes nothing: P = 2 I, q = 0);
@@ -331,7 +334,7 @@ class Controller:
                     self.lb, self.ub)
         if self._accel is not None:
             acceleration_box(self._omega_prev, self._accel, dt, self._viable, s.theta,
-                             rb.theta_min, rb.theta_max, self.lb, self.ub)
+                             rb.theta_min, rb.theta_max, ct.alpha, self.lb, self.ub)
         robot.jacobian_at(self.param_law.a, self.rows, out=self._J)
         problem = self.buffer.update(self._J, b, self.lb, self.ub)
         if not self.objective.constant:
@@ -361,6 +364,9 @@ class Controller:
         r.status, r.fell_back, r.adapt_skipped = sol.status, fell_back, skipped
         r.contact_state = rec.state
         r.solve_ns, r.setup_ns = sol.solve_ns, sol.setup_ns
+        if self._accel is not None:  # the applied command never leaves the acceleration box
+            np.clip(omega, self.lb, self.ub, out=self._omega_applied)
+            omega = self._omega_applied
         self._omega_prev[:] = omega
         return omega
 
@@ -380,6 +386,7 @@ class Controller:
             raise ValueError(f"the objective is for {objective.n} joints, the arm has {n}")
         self.objective = objective
         self._omega_prev = np.zeros(n)
+        self._omega_applied = np.zeros(n)
         mode = ct.acceleration_bounds
         if mode not in ("none", "box", "viable"):
             raise ValueError(f"acceleration_bounds must be 'none', 'box' or 'viable', got {mode!r}")
