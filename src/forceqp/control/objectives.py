@@ -327,7 +327,7 @@ def get(name: str) -> type[Objective]:
     try:
         return OBJECTIVES[name]
     except KeyError:
-        raise UnknownNameError(f"unknown objective {name!r}; available: {', '.join(OBJECTIVES)}") from None
+        raise UnknownNameError("objective", name, OBJECTIVES) from None
 
 
 def make(name: str, robot: RobotModel, params0: np.ndarray, gain: float = 1.0,
