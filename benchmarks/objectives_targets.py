@@ -2,7 +2,8 @@
 
     PYTHONPATH=src python benchmarks/objectives_targets.py [--duration S]
         [--objectives velocity kinetic repetitive manipulability] [--bounds none box]
-        [--solvers qpsolvers:daqp clarabel proxqp osqp] [--out results/objectives/targets.csv]
+        [--solvers qpsolvers:daqp clarabel proxqp osqp] [--fallback reference|lexicographic]
+        [--out results/objectives/targets.csv]
 
 Scenario ``panda-circle-kinetic`` (position task m = 3, 0.08 m circle at 0.6 rad/s, 15 N on a
 known surface, 2 s plus two laps) with its objective replaced by each of ``--objectives``
@@ -19,6 +20,12 @@ accel_violation_rad_s2, tangential and force RMSE after settle), and
 - box: accel_violation_optimal = 0 (to 1e-9 rad/s²: a solver's tolerance) on every backend;
 - box: pos_rmse_m and pos_err_max_m after settle ≤ 2 × the unbounded run's;
 - every objective: force_rmse_n ≤ 0.01 N.
+
+``--fallback lexicographic``: on the steps where the loop falls back (an infeasible step:
+the equality misses the box), apply the lexicographic compromise of the general objective —
+min ‖Aω − b‖² over the box (scipy's bounded least squares), then min ½ωᵀPω + qᵀω over its
+minimisers {ω in the box : Aω = Aω₁} (DAQP) — instead of the reference's compromise, whose
+second stage is min ωᵀω whatever the objective until the reference's dense path lands.
 """
 
 from __future__ import annotations
@@ -32,7 +39,12 @@ import time
 
 import numpy as np
 
+import qpsolvers
+from scipy.optimize import lsq_linear
+
+from forceqp import solvers
 from forceqp.bench import metrics
+from forceqp.solvers.base import StepSolution, Status
 from forceqp.loop import Simulation
 from forceqp.scenario import load_scenario
 
@@ -42,13 +54,35 @@ COLUMNS = ("objective", "bounds", "solver", "kinetic_energy_js", "joint_drift_ra
            "force_rmse_n", "solve_us_median", "failures", "fallback_steps", "wall_s")
 
 
-def run(objective: str, bounds: str, solver: str, duration: float | None) -> dict:
+class LexicographicCompromise:
+    """The fallback of ``--fallback lexicographic`` (module docstring)."""
+
+    name = "lexicographic"
+
+    def __init__(self) -> None:
+        self.qp = solvers.make("qpsolvers:daqp", profile="high")
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def solve(self, problem: qpsolvers.Problem) -> StepSolution:
+        A, b, lb, ub = problem.A, problem.b, problem.lb, problem.ub
+        first = lsq_linear(A, b, bounds=(lb, ub), method="bvls", tol=1e-13).x
+        second = qpsolvers.Problem(problem.P, problem.q, None, None, A, A @ first, lb, ub)
+        sol = self.qp.solve(second)
+        x = sol.x if sol.status is Status.OPTIMAL else first
+        return StepSolution(np.array(x, float), Status.INFEASIBLE)
+
+
+def run(objective: str, bounds: str, solver: str, duration: float | None,
+        fallback: str = "reference") -> dict:
     base = load_scenario("panda-circle-kinetic").with_overrides(duration=duration)
     ct = dataclasses.replace(base.controller, objective=objective, acceleration_bounds=bounds,
                              objective_gain=GAINS.get(objective, base.controller.objective_gain))
     sc = dataclasses.replace(base, controller=ct)
     t0 = time.perf_counter()
-    trace = Simulation(sc, solver).run()
+    fb = LexicographicCompromise() if fallback == "lexicographic" else fallback
+    trace = Simulation(sc, solver, fallback=fb).run()
     wall = time.perf_counter() - t0
     info = metrics.scenario_info(sc)
     row = metrics.summarize(trace, info, solver=solver, profile="default",
@@ -100,13 +134,14 @@ def main() -> None:
     ap.add_argument("--objectives", nargs="+", default=["velocity", "kinetic", "repetitive", "manipulability"])
     ap.add_argument("--bounds", nargs="+", default=["none", "box"])
     ap.add_argument("--solvers", nargs="+", default=["qpsolvers:daqp", "clarabel", "proxqp", "osqp"])
+    ap.add_argument("--fallback", default="reference", choices=("reference", "lexicographic"))
     ap.add_argument("--out", default="results/objectives/targets.csv")
     a = ap.parse_args()
     rows = []
     for obj in a.objectives:
         for bnd in a.bounds:
             for sol in a.solvers:
-                rows.append(run(obj, bnd, sol, a.duration))
+                rows.append(run(obj, bnd, sol, a.duration, a.fallback))
                 print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                for k, v in rows[-1].items()), flush=True)
     out = pathlib.Path(a.out)

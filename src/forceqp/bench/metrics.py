@@ -160,6 +160,7 @@ def scenario_info(scenario: Any) -> dict[str, Any]:
         "plant": str(getattr(getattr(scenario, "plant", None), "type", "kinematic")),
         "adaptation": str(getattr(scenario.controller, "adaptation", "chapter")),
         "objective": str(getattr(scenario.controller, "objective", "velocity")),
+        "acceleration_bounds": str(getattr(scenario.controller, "acceleration_bounds", "none")),
         "acceleration_limits": (None if getattr(rb, "acceleration_limits", None) is None
                                 else [float(v) for v in rb.acceleration_limits]),
         "path_period": path_period(scenario.path),

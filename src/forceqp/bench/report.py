@@ -7,7 +7,11 @@ the chapter's kinematic plant and "under physics" (recomputed on the MuJoCo runs
 thresholds); and "Beyond the chapter: adaptation laws" (:func:`law_lines`): every scenario of
 the folder × law × {reference, rnn} with the force RMSE after settle, the time after first
 contact until |F − F_d| stays below 1 N, and the final K̂p error, all computed from the rows
-and the cells' records.
+and the cells' records; "Beyond the chapter: objectives and acceleration bounds"
+(:func:`objective_lines`): per scenario run with another objective than the chapter's or with
+acceleration bounds, per objective and backend, the kinetic energy, the joint drift over one
+lap, the largest |θ̈| and its excess over ā, tracking, force, solve time and the agreement with
+``reference``, with sentences computed from those rows.
 
 Files ``DIR/sections/*.md`` (e.g. the robustness sweep's reading) are appended verbatim.
 """
@@ -138,6 +142,87 @@ def law_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mappin
     return out
 
 
+#: The command that fills the objectives section (issue #20).
+OBJECTIVE_SECTION_COMMAND = ("forceqp bench --scenarios panda-circle-kinetic panda-circle-repetitive "
+                             "iiwa14-circle-accel --objectives velocity kinetic repetitive manipulability "
+                             "--solvers reference qpsolvers:daqp clarabel proxqp osqp rnn --jobs 2 --out DIR")
+OBJECTIVE_COLUMNS = ("kinetic_energy_js", "joint_drift_rad", "accel_max_rad_s2", "accel_violation_rad_s2",
+                     "pos_rmse_m", "force_rmse_n", "solve_us_median", "sol_err_median", "failures",
+                     "fallback_steps")
+
+
+def _f(v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def objective_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mapping[str, Any]]) -> list[str]:
+    """The "Beyond the chapter: objectives and acceleration bounds" section (module docstring):
+    the scenarios with a row whose objective is not the chapter's ``velocity`` or whose
+    acceleration bounds are on (the cells' ``scenario_info``), one table row per (scenario,
+    objective, backend), then sentences computed from those rows: the kinetic energy of each
+    objective against ``velocity`` on the same scenario and backend, the drift of each against
+    ``velocity``, the largest excess of |θ̈| over ā with bounds on, and the range of the
+    backends' median disagreement with ``reference`` (sol_err_median) per objective."""
+    bounds = {str(m.get("scenario_info", {}).get("name", s)): str(m.get("scenario_info", {}).get(
+        "acceleration_bounds", "none")) for (s, _), m in cells.items()}
+    scen = [s for s in dict.fromkeys(str(r["scenario"]) for r in rows)
+            if any(str(r.get("objective", "velocity")) != "velocity" for r in rows if str(r["scenario"]) == s)
+            or bounds.get(s, "none") != "none"]
+    if not scen:
+        return ["(no run with another objective than `velocity` or with acceleration bounds in this folder; "
+                f"`{OBJECTIVE_SECTION_COMMAND}` makes them)"]
+    sel = [r for r in rows if str(r["scenario"]) in scen]
+    sel.sort(key=lambda r: (scen.index(str(r["scenario"])), str(r.get("objective", "velocity")), _label(r)))
+    head = ("| scenario | bounds | objective | backend | ∫T dt (J·s) | drift per lap (rad) | max \\|θ̈\\| (rad/s²) "
+            "| \\|θ̈\\| − ā (rad/s²) | pos RMSE (m) | force RMSE (N) | solve median (µs) | sol_err median | failures "
+            "| fallback steps |")
+    lines = ["Per scenario × objective × backend, from `summary.csv` (definitions in `forceqp.bench.metrics`: "
+             "∫T dt is the true arm's kinetic energy integrated over the run, drift ‖θ(t_s + T) − θ(t_s)‖ over one "
+             "period of the path from the settle time, |θ̈| from consecutive commands, sol_err against `reference` "
+             "on the same problems).", "", head, "|" + "---|" * 14]
+    for r in sel:
+        lines.append(f"| {r['scenario']} | {bounds.get(str(r['scenario']), 'none')} | {r.get('objective', 'velocity')} "
+                     f"| {_label(r)} | " + " | ".join(_g(r[c]) for c in OBJECTIVE_COLUMNS) + " |")
+    by = {(str(r["scenario"]), str(r.get("objective", "velocity")), _label(r)): r for r in sel}
+    said: list[str] = []
+    for (s, obj, lab), r in by.items():
+        v = by.get((s, "velocity", lab))
+        if obj == "velocity" or v is None:
+            continue
+        e, ev = _f(r["kinetic_energy_js"]), _f(v["kinetic_energy_js"])
+        d, dv = _f(r["joint_drift_rad"]), _f(v["joint_drift_rad"])
+        parts = []
+        if math.isfinite(e) and math.isfinite(ev) and ev > 0:
+            parts.append(f"∫T dt {_g(e)} J·s, {e / ev:.2f}× the `velocity` objective's {_g(ev)} J·s")
+        if math.isfinite(d) and math.isfinite(dv):
+            parts.append(f"joint drift per lap {_g(d)} rad against {_g(dv)} rad")
+        if parts:
+            said.append(f"- `{s}`, `{lab}`, objective `{obj}`: " + "; ".join(parts) + ".")
+    for s in scen:
+        if bounds.get(s, "none") == "none":
+            continue
+        rs = [r for r in sel if str(r["scenario"]) == s]
+        worst = max(rs, key=lambda r: _f(r["accel_violation_rad_s2"]))
+        said.append(f"- `{s}` (acceleration bounds `{bounds[s]}`): the largest |θ̈| − ā over its {len(rs)} runs is "
+                    f"{_g(worst['accel_violation_rad_s2'])} rad/s² (`{_label(worst)}`, objective "
+                    f"`{worst.get('objective', 'velocity')}`); the largest |θ̈| is "
+                    f"{_g(max(_f(r['accel_max_rad_s2']) for r in rs))} rad/s².")
+    for obj in dict.fromkeys(str(r.get("objective", "velocity")) for r in sel):
+        rs = [r for r in sel if str(r.get("objective", "velocity")) == obj and r["solver"] != "reference"
+              and math.isfinite(_f(r["sol_err_median"]))]
+        if rs:
+            worst = max(rs, key=lambda r: _f(r["sol_err_median"]))
+            best = min(rs, key=lambda r: _f(r["sol_err_median"]))
+            said.append(f"- Objective `{obj}`: the backends' median ‖ω − ω_ref‖∞ against `reference` ranges from "
+                        f"{_g(best['sol_err_median'])} (`{_label(best)}` on `{best['scenario']}`) to "
+                        f"{_g(worst['sol_err_median'])} (`{_label(worst)}` on `{worst['scenario']}`).")
+    return lines + ([""] + said if said else []) + [
+        "", f"`{OBJECTIVE_SECTION_COMMAND}` runs every objective on these scenarios."]
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -194,6 +279,8 @@ def write_readme(folder: str | Path, wall_s: float | None = None, ran: int | Non
     for c in claim_lines(rows, cells):
         lines += [f"- {c}", ""]
     lines += ["## Beyond the chapter: adaptation laws", "", *law_lines(rows, cells), ""]
+    lines += ["## Beyond the chapter: objectives and acceleration bounds", "",
+              *objective_lines(rows, cells), ""]
     sec = sorted((d / "sections").glob("*.md")) if (d / "sections").is_dir() else []
     for s in sec:
         lines += [s.read_text(encoding="utf-8").rstrip(), ""]
