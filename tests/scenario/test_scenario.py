@@ -11,7 +11,8 @@ SHIPPED = {"fixed-point-pjmi": 5.0, "fixed-point-pjmi-neg": 5.0, "fixed-points":
            "circle": 20.0, "rhodonea": 30.0, "circle-mujoco": 20.0}
 
 
-ROBOT_SCENARIOS = {"iiwa14-circle", "panda-circle", "ur5e-circle", "panda-circle-mujoco"}
+ROBOT_SCENARIOS = {"iiwa14-circle", "panda-circle", "ur5e-circle", "panda-circle-mujoco",
+                   "panda-circle-kinetic", "panda-circle-repetitive", "iiwa14-circle-accel"}
 
 
 def test_every_shipped_scenario_loads():
