@@ -123,7 +123,7 @@ def test_kinetic_p_is_pinocchio_crba_exactly_symmetric_in_place():
         obj.update(theta, p, block, np.zeros(robot.n))
         model = robot.pinocchio_model(p)
         q = pin.neutral(model)
-        robot.configuration(theta, q)
+        robot.pin_configuration(theta, q)
         M = pin.crba(model, model.createData(), q)
         M = np.triu(M) + np.triu(M, 1).T
         assert np.array_equal(block, M)

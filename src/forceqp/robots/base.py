@@ -90,7 +90,7 @@ class RobotModel(ABC):
         one (the manipulability gradient's Jacobian derivative depends on it)."""
         return np.ones(self.n, dtype=bool)
 
-    def configuration(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def pin_configuration(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Write the configuration vector of :meth:`pinocchio_model` at θ into ``q`` (size the
         model's nq) and return it: q = θ for an arm without continuous joints."""
         q[:] = theta

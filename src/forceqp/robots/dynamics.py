@@ -75,7 +75,7 @@ class MassMatrix:
     def compute(self, theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """M(θ) (n×n, exactly symmetric) into ``out`` (default: :attr:`M`), returned."""
         out = self.M if out is None else out
-        self.robot.configuration(theta, self._q)
+        self.robot.pin_configuration(theta, self._q)
         pin.crba(self.model, self.data, self._q)
         symmetrize_upper(self._Mview, out)
         return out

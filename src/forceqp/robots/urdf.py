@@ -455,7 +455,7 @@ class UrdfRobot(RobotModel):
         """True per revolute or continuous joint of the chain, False per prismatic one."""
         return self._kinds == KIND_REVOLUTE
 
-    def configuration(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def pin_configuration(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Pinocchio's q of θ (a continuous joint is stored as cos θ, sin θ; size the model's nq)."""
         _theta_to_q(np.asarray(theta, float), self._qi, self._unb, q)
         return q
