@@ -24,12 +24,14 @@ from support import ERD_UR5, ur5_doc
 #: `force_err_max_n`, `qdot_track_err_max` after `peak_qdot_norm` (issue #12, physics plant);
 #: `adaptation` right after `profile` (issue #13, adaptation laws).
 ISSUE_SUMMARY_COLUMNS = (
-    "scenario, robot, plant, solver, profile, adaptation, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, "
+    "scenario, robot, plant, solver, profile, adaptation, objective, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, "
     "ori_rmse_rad, force_rmse_n, force_err_max_n, impact_peak_n, settle_time_s, max_angle_violation_rad, "
     "max_velocity_violation_rad_s, "
     "violation_steps, infeasible_steps, fallback_steps, failures, eq_residual_median, eq_residual_max, "
     "sol_err_median, sol_err_max, obj_gap_median, solve_us_median, solve_us_p99, solve_us_max, setup_us, "
-    "step_us_median, deadline_misses, peak_qdot_norm, qdot_track_err_max, kp_hat_final, kd_hat_final, "
+    "step_us_median, deadline_misses, peak_qdot_norm, qdot_track_err_max, "
+    "accel_max_rad_s2, accel_violation_rad_s2, kinetic_energy_js, joint_drift_rad, manipulability_min, "  # issue 20
+    "kp_hat_final, kd_hat_final, "
     "lengths_err_final_m"
 ).split(", ")
 #: meta.json's keys, literally from the bench issue.
