@@ -15,9 +15,15 @@ joint, clipped to the velocity limits,
 
 so the joint moves back towards its range as fast as the velocity limits allow. An empty
 box never reaches a solver.
+
+Acceleration-level bounds (``[controller] acceleration_bounds``, :func:`acceleration_box`):
+"box" intersects the escape box with ω_prev ± ā dt (ā the joint acceleration limits, rad/s²),
+"viable" adds the discrete-time position-viability bound; the result is never empty.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -63,3 +69,71 @@ def escape_velocity_bounds(
     escape_box(np.asarray(theta, float), np.asarray(theta_min, float), np.asarray(theta_max, float),
                 np.asarray(dtheta_min, float), np.asarray(dtheta_max, float), float(alpha), lb, ub)
     return lb, ub
+
+
+#: ``[controller] acceleration_bounds`` choices.
+ACCELERATION_BOUNDS = ("none", "box", "viable")
+
+
+@njit(cache=True)
+def acceleration_box(omega_prev, accel_max, dt, viable, theta, theta_min, theta_max, alpha, lb, ub):
+    """Intersect the escape box [lb, ub] (in place) with the acceleration-level bounds.
+
+    ``box`` (``viable`` False): the command may change by at most ā dt per period,
+
+        ω_prev − ā dt ≤ ω ≤ ω_prev + ā dt,          ω_prev the previous command.
+
+    ``viable`` (True) adds position viability (Del Prete, "Joint position and velocity bounds
+    in discrete-time acceleration/torque control of robot manipulators", IEEE RA-L 3(1), 2018;
+    Pink's ``AccelerationLimit``): the joint must always be able to keep within its limits
+    decelerating at ā. Without the escape box that is ω ≤ √(2ā d) (d = θ_max − θ, the
+    continuous-time stopping condition), and after holding ω over one period
+    d − ω dt ≥ ω²/(2ā), i.e. ω ≤ −ā dt + √((ā dt)² + 2ā d) in discrete time. The escape box
+    (rate α) makes the joint slow down before the limit: following its edge ω = α d takes a
+    deceleration α ω = α² d, within ā for d ≤ d* = ā/α² (speed c = ā/α). So the viable set is
+    the escape box's edge below d* and, above it, the states that can brake at ā onto the
+    edge's point (d*, c): ω² − c² ≤ 2ā (d − ω dt − d*), i.e. (2ā d* = 2c²)
+
+        ω ≤ −ā dt + √((ā dt)² + 2ā d − c²)          for d > d*,
+
+    which tends to the stopping bound above as α → ∞; symmetrically at θ_min. The bound is
+    applied where it is inside the escape box; an infinite limit (continuous joint) gives none.
+
+    Never empty: the escape box is the safety constraint and wins. Where the viability bound
+    falls below the escape box, or the box misses [ω_prev − ā dt, ω_prev + ā dt], both bounds
+    are set to the box's point nearest it.
+    """
+    for i in range(lb.shape[0]):
+        lo, hi = lb[i], ub[i]
+        if viable:
+            a = accel_max[i]
+            adt = a * dt
+            c = a / alpha
+            dstar = c / alpha
+            if math.isfinite(theta_max[i]):
+                d = theta_max[i] - theta[i]
+                if d > dstar:
+                    vhi = -adt + math.sqrt(adt * adt + 2.0 * a * d - c * c)
+                    if vhi < lo:
+                        hi = lo
+                    elif vhi < hi:
+                        hi = vhi
+            if math.isfinite(theta_min[i]):
+                d = theta[i] - theta_min[i]
+                if d > dstar:
+                    vlo = adt - math.sqrt(adt * adt + 2.0 * a * d - c * c)
+                    if vlo > hi:
+                        lo = hi
+                    elif vlo > lo:
+                        lo = vlo
+        step = accel_max[i] * dt
+        alo, ahi = omega_prev[i] - step, omega_prev[i] + step
+        if alo > hi:
+            lo = hi
+        elif ahi < lo:
+            hi = lo
+        else:
+            lo = max(lo, alo)
+            hi = min(hi, ahi)
+        lb[i] = lo
+        ub[i] = hi
