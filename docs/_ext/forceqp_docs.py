@@ -81,6 +81,7 @@ KEY_DOCS: dict[str, tuple[str, str]] = {
     "robot.base_position": ("m", "URDF models: the base position in the world"),
     "robot.base_rpy": ("rad", "URDF models: the base orientation (roll, pitch, yaw)"),
     "robot.kinematic_error": ("m", "URDF models: each learnable length of the initial estimate off by ± this"),
+    "robot.acceleration_limits": ("rad/s²", "per joint; default: the shipped arm's published values, none otherwise"),
     "surface": ("table", "the contact plane"),
     "surface.point": ("m", "a point of the true plane"),
     "surface.normal": ("", "unit normal, pointing out of the surface (towards the tool)"),
@@ -126,6 +127,10 @@ KEY_DOCS: dict[str, tuple[str, str]] = {
     "controller.contact_timeout": ("s", "below the contact threshold this long before searching"),
     "controller.search_speed": ("m/s", "speed along −n while searching for a lost contact"),
     "controller.contact_recovery": ("", "default: on for every law but chapter"),
+    "controller.objective": ("", "the step QP's objective (`forceqp objectives`): velocity (the chapter's, default), kinetic, repetitive, manipulability, weighted"),
+    "controller.objective_gain": ("1/s", "κ of the repetitive and manipulability objectives"),
+    "controller.joint_weights": ("", "the weighted objective's diag(w), one positive entry per joint"),
+    "controller.acceleration_bounds": ("", "none (default), box (ω_prev ± ā dt) or viable (box and the stop-before-the-limit bound)"),
     "faults": ("table", "injected faults, all off by default"),
     "faults.force_noise_std": ("N", "Gaussian noise σ on the force reading"),
     "faults.force_bias": ("N", "constant bias on the force reading"),
@@ -189,6 +194,8 @@ def _variants() -> list[tuple[str, dict]]:
         d["surface"].update(point_estimate=d["surface"]["point"]),
         d.setdefault("controller", {}).update(gamma_a=[100.0] * 4)))
     variant("kinematic plant table", lambda d: d.update(plant={"type": "kinematic"}))
+    variant("weighted objective", lambda d: d.setdefault("controller", {}).update(
+        objective="weighted", joint_weights=[1.0] * 7))
     mujoco = next(d for n, d in docs if n == "circle-mujoco.toml")
     m = copy.deepcopy(mujoco)
     m["plant"] = {k: v for k, v in m["plant"].items() if k != "servo_bandwidth"}
