@@ -39,6 +39,7 @@ clarabel are imported by the oracle's functions, when an oracle is asked for).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -352,18 +353,150 @@ def clarabel_optimum(problem: qpsolvers.Problem) -> tuple[np.ndarray, np.ndarray
     return np.asarray(sol.x, dtype=float), z[:m], z[m:m + n] - z[m + n:]
 
 
-def oracle(problem: qpsolvers.Problem) -> Oracle:
+def oracle(problem: qpsolvers.Problem, exact: bool = False) -> Oracle:
     """r* by LP; when r* ≤ FEASIBLE_TOL, x* = DAQP's optimum when its (x, y, z_box) passes
     :func:`kkt_violation` at :data:`ORACLE_KKT_TOL`, else Clarabel's under the same test, else
-    unknown."""
+    unknown.
+
+    With ``exact`` (the near-singular family, where a floating-point optimum that passes the
+    KKT check at 1e-9 can lie far from x*: ‖x − x*‖ is up to ‖A x − b‖/σ_min): x* is the
+    exact optimum of the problem's floating-point data, :func:`exact_optimum` started from
+    DAQP's, then Clarabel's active set (``by`` = "exact"), else unknown."""
     r = min_residual(problem)
     if r > FEASIBLE_TOL:
         return Oracle(r, None, "none")
     for by, solve in (("daqp", daqp_optimum), ("clarabel", clarabel_optimum)):
         out = solve(problem)
-        if out is not None and kkt_violation(problem, *out) <= ORACLE_KKT_TOL:
+        if exact:
+            if out is not None:
+                x = exact_optimum(problem, out[0])
+                if x is not None:
+                    return Oracle(r, x, "exact")
+        elif out is not None and kkt_violation(problem, *out) <= ORACLE_KKT_TOL:
             return Oracle(r, out[0], by)
     return Oracle(r, None, "none")
+
+
+def oracles(cases: Iterable[FuzzCase]) -> dict[int, Oracle]:
+    """index → :func:`oracle` of every valid case, exact on the near-singular family."""
+    return {c.index: oracle(c.problem, exact=c.family == "near_singular") for c in cases
+            if c.bad is None}
+
+
+# ---------------------------------------------------------------------------------------
+# the exact optimum (rational arithmetic)
+
+
+def _exact_on_active_set(A, b, d, q, lb, ub, act):
+    """For the active set ``act`` (i → its bound, a Fraction), the exact solution of the KKT
+    equations of (3.10) with x_W = the bounds: on the free set F, P_F x_F + q_F + A_Fᵀ y = 0
+    and A_F x_F = b − A_W x_W, solved in Fractions on a maximal set of independent rows
+    (y = 0 on the others); None when the rows are inconsistent. Returns (x, z) with
+    z = −(P x + q + Aᵀ y) (zero on F)."""
+    m, n = len(A), len(d)
+    F = [i for i in range(n) if i not in act]
+    x = [Fraction(0)] * n
+    for i, v in act.items():
+        x[i] = v
+    c = [b[k] - sum(A[k][i] * x[i] for i in act) for k in range(m)]
+    # x_F = −P_F⁻¹(q_F + A_Fᵀ y): A_F P_F⁻¹ A_Fᵀ y = −c − A_F P_F⁻¹ q_F on independent rows
+    rows = _independent_rows([[A[k][i] for i in F] for k in range(m)])
+    G = [[sum(A[k][i] * A[j][i] / d[i] for i in F) for j in rows] for k in rows]
+    rhs = [-c[k] - sum(A[k][i] * q[i] / d[i] for i in F) for k in rows]
+    yr = _solve_exact(G, rhs)
+    if yr is None:
+        return None
+    y = [Fraction(0)] * m
+    for k, v in zip(rows, yr):
+        y[k] = v
+    for i in F:
+        x[i] = -(q[i] + sum(A[k][i] * y[k] for k in range(m))) / d[i]
+    if any(sum(A[k][i] * x[i] for i in range(n)) != b[k] for k in range(m)):
+        return None  # the dependent rows are not met
+    z = [-(d[i] * x[i] + q[i] + sum(A[k][i] * y[k] for k in range(m))) if i in act
+         else Fraction(0) for i in range(n)]
+    return x, z
+
+
+def _independent_rows(M):
+    """Indices of a maximal set of linearly independent rows of M (Fractions), in order."""
+    basis: list[list] = []   # reduced rows, each with its pivot column
+    pivots: list[int] = []
+    keep = []
+    for k, row in enumerate(M):
+        v = list(row)
+        for piv, bv in zip(pivots, basis):
+            if v[piv] != 0:
+                f = v[piv] / bv[piv]
+                v = [a - f * w for a, w in zip(v, bv)]
+        p = next((j for j, a in enumerate(v) if a != 0), None)
+        if p is not None:
+            basis.append(v)
+            pivots.append(p)
+            keep.append(k)
+    return keep
+
+
+def _solve_exact(G, rhs):
+    """G y = rhs by Gauss–Jordan elimination in Fractions; None if G is singular."""
+    n = len(G)
+    M = [list(row) + [r] for row, r in zip(G, rhs)]
+    for col in range(n):
+        p = next((r for r in range(col, n) if M[r][col] != 0), None)
+        if p is None:
+            return None
+        M[col], M[p] = M[p], M[col]
+        for r in range(n):
+            if r != col and M[r][col] != 0:
+                f = M[r][col] / M[col][col]
+                M[r] = [a - f * w for a, w in zip(M[r], M[col])]
+    return [M[i][n] / M[i][i] for i in range(n)]
+
+
+def exact_optimum(problem: qpsolvers.Problem, guess: np.ndarray, max_changes: int = 60) -> np.ndarray | None:
+    """The exact optimum x* of (3.10) for the problem's floating-point data (P diagonal),
+    rounded to floats, or None.
+
+    Rational arithmetic (``fractions``): from the active set of ``guess`` (coordinates within
+    1e-9 of a bound), the KKT equations on the active set are solved exactly
+    (:func:`_exact_on_active_set`); a free coordinate outside the box joins the active set
+    (the most violating first), else a bound coordinate whose multiplier has the wrong sign
+    leaves it. A point that meets every KKT condition exactly is THE optimum (P ≻ 0: the
+    optimum is unique), whatever the conditioning of A.
+    """
+    P = np.asarray(problem.P, dtype=float)
+    n = P.shape[0]
+    d = [Fraction(float(v)) for v in np.diagonal(P)]
+    q = [Fraction(float(v)) for v in problem.q]
+    A = [[Fraction(float(v)) for v in row] for row in np.asarray(problem.A, dtype=float)]
+    b = [Fraction(float(v)) for v in problem.b]
+    lbf, ubf = np.asarray(problem.lb, dtype=float), np.asarray(problem.ub, dtype=float)
+    lb = [Fraction(float(v)) for v in lbf]
+    ub = [Fraction(float(v)) for v in ubf]
+    act: dict[int, Fraction] = {}
+    for i in range(n):
+        if abs(guess[i] - lbf[i]) <= 1e-9 * (1.0 + abs(lbf[i])):
+            act[i] = lb[i]
+        elif abs(guess[i] - ubf[i]) <= 1e-9 * (1.0 + abs(ubf[i])):
+            act[i] = ub[i]
+    for _ in range(max_changes):
+        out = _exact_on_active_set(A, b, d, q, lb, ub, act)
+        if out is None:
+            return None
+        x, z = out
+        out_of_box = [(max(lb[i] - x[i], x[i] - ub[i]), i) for i in range(n)
+                      if i not in act and not lb[i] <= x[i] <= ub[i]]
+        if out_of_box:
+            i = max(out_of_box)[1]
+            act[i] = lb[i] if x[i] < lb[i] else ub[i]
+            continue
+        # z_i > 0 must sit on ub_i, z_i < 0 on lb_i (a fixed joint, lb = ub, takes either)
+        wrong = [(abs(z[i]), i) for i in act if lb[i] < ub[i]
+                 and ((z[i] > 0 and act[i] != ub[i]) or (z[i] < 0 and act[i] != lb[i]))]
+        if not wrong:
+            return np.array([float(v) for v in x])
+        del act[max(wrong)[1]]
+    return None
 
 
 # ---------------------------------------------------------------------------------------
