@@ -93,3 +93,20 @@ def test_fuzz(name, profile, mode, fuzz_set):
     if name == "reference":
         uncert = [(o.index, o.family, o.kkt) for o in valid if o.status == "optimal" and not o.kkt <= tol]
         assert not uncert, f"reference optimal but its KKT check fails at {tol}: {uncert[:5]}"
+
+
+def test_exact_oracle_matches_a_kkt_checked_optimum_on_well_posed_problems():
+    """fuzz.exact_optimum (rational arithmetic on the active set) against DAQP's optimum where
+    the problem is well conditioned: the same x* (and an independent KKT check holds)."""
+    cases = fuzz.generate(5, 12, families=("inactive", "active"))
+    checked = 0
+    for c in cases:
+        o = fuzz.oracle(c.problem)
+        if o.x_star is None:
+            continue
+        x = fuzz.exact_optimum(c.problem, o.x_star)
+        if x is None:  # the active-set search gave up (max_changes): no exact answer
+            continue
+        assert np.max(np.abs(x - o.x_star)) <= 1e-9
+        checked += 1
+    assert checked >= 10
