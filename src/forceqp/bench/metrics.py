@@ -6,7 +6,9 @@ scenario (:func:`scenario_info`) and, optionally, the per-step accuracy records 
 
 Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
 
-* tangential (in-surface) position error  e_k = ‖P_t (x_k − x_d,k)‖₂  (m);
+* tangential (in-surface) position error  e_k = ‖P_t (x_k − x_d,k)‖₂  (m); on a sphere or
+  cylinder n = n(x_k), the true surface's normal at the traced tool point
+  (:class:`~forceqp.plants.contact.SurfaceGeometry`, from :func:`scenario_info`);
 * segments: the path's target switches, ``Scenario.segment_starts()`` = s_0 = 0 < s_1 < …;
   the segment of t is the last s_i ≤ t;
 * steady state: t ≥ s_i + settle_time for the segment s_i containing t (the scenario's
@@ -32,6 +34,10 @@ Definitions (t_k = k dt; n = the surface's unit normal; P_t = I − n nᵀ):
   (accuracy checks excluded); deadline_misses = steps with step_us > ``CRITERIA.deadline_us``;
 * impact_peak_n = the largest true contact force F_true over the :data:`IMPACT_WINDOW_S` (0.5 s)
   after the first contact (the first step with F_true > 0; NaN without contact);
+* normal_err_rmse_deg = the RMSE of the angle (degrees) between the controller's normal
+  estimate n̂_k (trace columns ``n_hat_x/y/z``) and the true normal n(x_k) at the traced tool
+  point, over the contact steps (``contact_state`` 1 contact or 3 landing); NaN without contact
+  steps or without the columns;
 * peak_qdot_norm = max_k ‖ω_k‖₂ on the kinematic plant (where θ̇ is the command); on a plant
   that measures θ̇ (``plant`` = ``mujoco``) max_k ‖θ̇_k‖₂ of the measured velocity (trace
   column ``qdot_norm``); max_velocity_violation_rad_s likewise reads the trace's
@@ -63,13 +69,14 @@ import numpy as np
 import pandas as pd
 
 from .criteria import CRITERIA
+from ..plants.contact import SurfaceGeometry
 from ..scenario.build import robot_model
 from ..robots import IiwaKinematics
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "scenario", "robot", "plant", "solver", "profile", "adaptation", "task", "dt", "duration", "steps",
     "pos_rmse_m", "pos_err_max_m", "ori_rmse_rad", "force_rmse_n", "force_err_max_n", "impact_peak_n",
-    "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
+    "normal_err_rmse_deg", "settle_time_s", "max_angle_violation_rad", "max_velocity_violation_rad_s",
     "violation_steps", "infeasible_steps", "fallback_steps", "failures",
     "eq_residual_median", "eq_residual_max", "sol_err_median", "sol_err_max", "obj_gap_median",
     "solve_us_median", "solve_us_p99", "solve_us_max", "setup_us", "step_us_median",
@@ -160,15 +167,58 @@ def scenario_info(scenario: Any) -> dict[str, Any]:
         "lengths_estimate": [float(v) for v in rb.lengths_estimate],
         "stiffness": float(sf.stiffness),
         "damping": float(sf.damping),
+        **_surface_info(sf),
     }
 
 
-def tangential_error(trace: Any, normal: Sequence[float]) -> np.ndarray:
-    """e_k = ‖(I − n nᵀ)(x_k − x_d,k)‖₂ per step (m), n normalised here."""
-    n = np.asarray(normal, float)
-    n = n / np.linalg.norm(n)
+def _surface_info(sf: Any) -> dict[str, Any]:
+    """The true surface's shape for :func:`surface_geometry`."""
+    shape = str(getattr(sf, "shape", "plane"))
+    axis = getattr(sf, "axis", None)
+    return {"surface_shape": shape, "surface_point": [float(v) for v in sf.point],
+            "surface_radius": float(getattr(sf, "radius", 0.0)),
+            "surface_axis": None if axis is None else [float(v) for v in axis]}
+
+
+def surface_geometry(info: Mapping[str, Any]) -> SurfaceGeometry:
+    """The true surface of a run from its :func:`scenario_info` (a plane through the origin
+    with ``normal`` for records without the surface keys: only its normal is used)."""
+    shape = str(info.get("surface_shape", "plane"))
+    point = info.get("surface_point", [0.0, 0.0, 0.0])
+    return SurfaceGeometry(shape, point, info["normal"], center=point,
+                           radius=float(info.get("surface_radius", 0.0)),
+                           axis=info.get("surface_axis"))
+
+
+def true_normals(trace: Any, geometry: SurfaceGeometry) -> np.ndarray:
+    """n(x_k) of the true surface at the traced tool points, (steps, 3)."""
+    x = np.column_stack([np.asarray(trace[c], float) for c in ("x", "y", "z")])
+    out, n, p = np.empty_like(x), np.zeros(3), np.zeros(3)
+    for k in range(x.shape[0]):
+        geometry.frame(x[k], n, p)
+        out[k] = n
+    return out
+
+
+def normal_error_deg(trace: Any, geometry: SurfaceGeometry) -> np.ndarray:
+    """∠(n̂_k, n(x_k)) per step (degrees; atan2(‖n̂ × n‖, n̂·n), exact 0 for equal vectors)."""
+    nh = np.column_stack([np.asarray(trace[c], float) for c in ("n_hat_x", "n_hat_y", "n_hat_z")])
+    nt = true_normals(trace, geometry)
+    cross = np.linalg.norm(np.cross(nh, nt), axis=1)
+    return np.degrees(np.arctan2(cross, np.einsum("ij,ij->i", nh, nt)))
+
+
+def tangential_error(trace: Any, normal: Sequence[float],
+                     normals: np.ndarray | None = None) -> np.ndarray:
+    """e_k = ‖(I − n nᵀ)(x_k − x_d,k)‖₂ per step (m), n normalised here (or, ``normals``, a unit
+    normal per step)."""
     e = np.column_stack([np.asarray(trace[c], float) - np.asarray(trace[c + "_d"], float)
                          for c in ("x", "y", "z")])
+    if normals is not None:
+        et = e - normals * np.einsum("ij,ij->i", e, normals)[:, None]
+        return np.sqrt(np.einsum("ij,ij->i", et, et))
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
     et = e - np.outer(e @ n, n)
     return np.sqrt(np.einsum("ij,ij->i", et, et))
 
@@ -233,6 +283,18 @@ def _median(v: np.ndarray) -> float:
     return float(np.median(v)) if v.size else math.nan
 
 
+def _normal_rmse(trace: Any, geometry: SurfaceGeometry) -> float:
+    """normal_err_rmse_deg (module docstring)."""
+    names = set(_column_names(trace))
+    if not {"n_hat_x", "n_hat_y", "n_hat_z", "contact_state"} <= names:
+        return math.nan
+    state = np.asarray(trace["contact_state"])
+    on = (state == 1) | (state == 3)
+    if not on.any():
+        return math.nan
+    return _rms(normal_error_deg(trace, geometry)[on])
+
+
 def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
               accuracy: Mapping[str, np.ndarray] | None = None,
               setup_us: float | None = None) -> dict[str, Any]:
@@ -247,7 +309,11 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
     """
     t = np.asarray(trace["t"], float)
     steps = int(t.size)
-    e_t = tangential_error(trace, info["normal"])
+    geometry = surface_geometry(info)
+    if geometry.curved:
+        e_t = tangential_error(trace, info["normal"], true_normals(trace, geometry))
+    else:
+        e_t = tangential_error(trace, info["normal"])
     ss = steady_state_mask(t, info["segment_starts"], info["settle_time"])
     ori = np.asarray(trace["ori_err_rad"], float)
     ferr = np.abs(np.asarray(trace["force_true_n"], float) - np.asarray(trace["force_d_n"], float))
@@ -313,6 +379,7 @@ def summarize(trace: Any, info: Mapping[str, Any], *, solver: str, profile: str,
         "force_rmse_n": _rms(ferr[ss]),
         "force_err_max_n": _max(ferr[ss]),
         "impact_peak_n": impact,
+        "normal_err_rmse_deg": _normal_rmse(trace, geometry),
         "settle_time_s": settle_time(t, e_t, info["segment_starts"]),
         "max_angle_violation_rad": _max(angle_v),
         "max_velocity_violation_rad_s": _max(vel_v),

@@ -9,7 +9,11 @@ and ṡ = −n·ẋ, so the normal part of the Cartesian reference is −n ṡ_r
 n·p = ``offset`` (moved by the contact recovery), and with surface-offset estimation s is
 measured from the believed plane shifted by the estimate δ̂: s = offset + δ̂ − n·x. While the
 controller searches for a lost contact the normal rate is the search speed instead,
-ṡ_r = v_search (a motion along −n). In the tangent plane (P_t = I − n nᵀ):
+ṡ_r = v_search (a motion along −n). With a guarded approach, in approach and landing,
+|ṡ_r| ≤ v_a (:mod:`forceqp.control.recovery`). On a curved surface, or with the normal
+estimated from the force, n and the offset are set per step by the controller
+(:mod:`forceqp.control.surface`): n = n̂ at the tool and offset = s(x) + n̂·x, so that
+s = offset − n̂·x is the believed penetration. In the tangent plane (P_t = I − n nᵀ):
 
     ẋ_t = P_t (ẋ_d + K_t (x_d − x)).
 
@@ -20,6 +24,8 @@ is b = [ẋ_r; ω_r] (6 rows) or ẋ_r (3 rows, "position").
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numba import njit
@@ -27,14 +33,18 @@ from numba import njit
 
 @njit(cache=True)
 def _reference(b, n, offset, k_t, k_o, x, x_d, xdot_d, ori_err, force_d, kp_hat, kd_hat,
-               search_rate):
-    """b[:3] = P_t(ẋ_d + K_t(x_d − x)) − n ṡ_r, ṡ_r = (F_d − K̂p s)/K̂d (or ``search_rate``
-    when it is > 0); b[3:] = K_o ori_err."""
+               search_rate, rate_limit):
+    """b[:3] = P_t(ẋ_d + K_t(x_d − x)) − n ṡ_r, ṡ_r = (F_d − K̂p s)/K̂d clipped to
+    ±``rate_limit`` (or ``search_rate`` when it is > 0); b[3:] = K_o ori_err."""
     if search_rate > 0.0:
         sdot_r = search_rate
     else:
         s = offset - (n[0] * x[0] + n[1] * x[1] + n[2] * x[2])
         sdot_r = (force_d - kp_hat * s) / kd_hat
+        if sdot_r > rate_limit:
+            sdot_r = rate_limit
+        elif sdot_r < -rate_limit:
+            sdot_r = -rate_limit
     v0 = xdot_d[0] + k_t * (x_d[0] - x[0])
     v1 = xdot_d[1] + k_t * (x_d[1] - x[1])
     v2 = xdot_d[2] + k_t * (x_d[2] - x[2])
@@ -53,7 +63,7 @@ class AdmittanceReference:
 
     def __init__(self, normal: np.ndarray, plane_offset: float, tangential_gain: float,
                  orientation_gain: float, rows: int) -> None:
-        self.n = np.asarray(normal, float)
+        self.n = np.array(normal, float)  # the controller's own copy (set per step on a curved surface)
         self.offset = float(plane_offset)  # n·p₀ of the believed plane (moved by recovery)
         self.P_t = np.eye(3) - np.outer(self.n, self.n)
         self.k_t = float(tangential_gain)
@@ -72,12 +82,14 @@ class AdmittanceReference:
 
     def compute(self, x: np.ndarray, x_d: np.ndarray, xdot_d: np.ndarray, R: np.ndarray,
                 R_d: np.ndarray, force_d: float, kp_hat: float, kd_hat: float,
-                delta: float = 0.0, search_rate: float = 0.0) -> np.ndarray:
+                delta: float = 0.0, search_rate: float = 0.0,
+                rate_limit: float = math.inf) -> np.ndarray:
         """Return b (written in place in ``self.b``); also sets ``self.ori_err`` = log(R_d Rᵀ).
 
         ``delta``: the surface-offset estimate δ̂ (m); ``search_rate`` > 0: the normal rate
-        ṡ_r while searching (m/s), replacing (3.9)'s."""
+        ṡ_r while searching (m/s), replacing (3.9)'s; ``rate_limit``: the bound on |ṡ_r| (m/s,
+        the guarded approach's v_a)."""
         self.ori_err[:] = pin.log3(R_d @ R.T)
         _reference(self.b, self.n, self.offset + delta, self.k_t, self.k_o, x, x_d, xdot_d,
-                   self.ori_err, force_d, kp_hat, kd_hat, search_rate)
+                   self.ori_err, force_d, kp_hat, kd_hat, search_rate, rate_limit)
         return self.b

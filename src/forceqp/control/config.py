@@ -6,7 +6,9 @@ Units: alpha (1/s, the escape-velocity gain α of §3.3.1), epsilon (s, the netw
 constant ε of (3.11a-b)), gamma_w, gamma_a (the adaptation gains Γ₁, Γ₂ of (3.11c, d)),
 tangential_gain, orientation_gain (1/s, K_t, K_o of (3.9)), stiffness_range (N/m),
 damping_range (N·s/m), length_range (m), forgetting_time (s), contact_timeout (s),
-search_speed (m/s).
+search_speed (m/s); contact (:mod:`forceqp.control.recovery`, :mod:`forceqp.control.surface`):
+approach_speed (m/s, None: the chapter's unguarded approach), force_ramp_time (s),
+normal_estimation ("model" or "force"), normal_filter_time (s).
 """
 
 from __future__ import annotations
@@ -37,3 +39,12 @@ class ControllerConfig:
     search_speed: float = 0.05
     #: search for a lost contact (None: the law's default, ``Law.recovers_contact``)
     contact_recovery: bool | None = None
+    # -- contact: guarded approach and landing, normal estimation --------------------------
+    #: |ṡ_r| limit in approach and landing (m/s); None: the chapter's (3.9) unchanged
+    approach_speed: float | None = None
+    #: the landing's force-reference ramp F₀ → F_d (s)
+    force_ramp_time: float = 0.2
+    #: n̂ from the believed surface ("model") or from the measured force vector ("force")
+    normal_estimation: str = "model"
+    #: time constant of the force-based normal estimate (s)
+    normal_filter_time: float = 0.02

@@ -3,9 +3,12 @@
 Per call of :meth:`Controller.step`, at t_k = k dt, from the reading of θ_k, θ̇_k = ω_{k−1}, the
 tool's x_k, ẋ_k, R_k and the force reading F_k:
 
-0. the contact state (:mod:`forceqp.control.recovery`): approach, contact or search; when the
-   contact returns after a search, the believed plane is moved to where it returned:
-   n·p̂₀ = n·x_k + F_k/K̂p (the penetration the reading implies);
+0. the contact state (:mod:`forceqp.control.recovery`): approach, contact or search (and
+   landing, with a guarded approach); when the contact returns after a search, the believed
+   plane is moved to where it returned: n·p̂₀ = n·x_k + F_k/K̂p (the penetration the reading
+   implies). On a curved believed surface, or with the normal estimated from the force, s, ṡ
+   and n̂ are evaluated at the tool first (:mod:`forceqp.control.surface`), and the path is
+   projected onto the believed surface (:class:`~forceqp.control.trajectory.ProjectedPath`);
 1. adaptation by the scenario's law (:mod:`forceqp.adaptation`: ``chapter`` (3.11c, d),
    ``normalized``, ``rls``): Ŵ = [K̂p, K̂d] from η = [s, ṡ] on steps in contact (a positive
    reading and s > 0 on the believed plane, not searching), p̂ every step from Y(θ_k, θ̇_k) and
@@ -45,7 +48,7 @@ import qpsolvers
 from .. import adaptation
 from ..adaptation import ForceLaw, Law, LawGains, ParamLaw
 from ..plants.base import Sensed
-from ..plants.contact import penetration_and_rate
+from ..plants.contact import SurfaceGeometry, penetration_and_rate
 from ..robots.base import RobotModel
 from ..solvers.base import Backend, StepSolution, Status
 from ..solvers.check import residuals
@@ -56,7 +59,8 @@ from .config import ControllerConfig
 from .problem import RELAXED_RHO, StepProblemBuffer
 from .record import StepRecord
 from .recovery import CONTACT, SEARCH, ContactRecovery
-from .trajectory import ForceProfile, Path
+from .surface import BelievedSurface
+from .trajectory import ForceProfile, Path, ProjectedPath
 
 #: Surface-offset estimation: |δ̂| is kept below this (m) ...
 OFFSET_RANGE_M = 0.1
@@ -95,6 +99,8 @@ class Controller:
         params_range: projection box of p̂ as a (2, n_params) array (default: the config's
             ``length_range`` on every parameter).
         law: the adaptation law (default: the registry's ``config.adaptation``).
+        surface: the believed surface when it is not the plane (``plane_point``,
+            ``plane_normal``): a sphere or cylinder (:class:`~forceqp.plants.contact.SurfaceGeometry`).
     """
 
     def __init__(self, robot: RobotModel, params0: np.ndarray, plane_point: np.ndarray,
@@ -102,7 +108,7 @@ class Controller:
                  force: ForceProfile, config: ControllerConfig, rows: int, dt: float,
                  backend: Backend, fallback: str | Any = "reference", relaxed: bool = False,
                  rho: float = RELAXED_RHO, params_range: np.ndarray | None = None,
-                 law: Law | None = None) -> None:
+                 law: Law | None = None, surface: SurfaceGeometry | None = None) -> None:
         self.robot, self.n, self.rows, self.dt = robot, robot.n, rows, float(dt)
         self.config = config
         self.path, self.force_profile = path, force
@@ -122,7 +128,9 @@ class Controller:
                                      else config.contact_recovery)
         # recovery off: a timeout that never expires (the contact state is still tracked)
         self.recovery = ContactRecovery(config.contact_timeout if self.recovers_contact else math.inf,
-                                        config.search_speed)
+                                        config.search_speed, config.approach_speed,
+                                        config.force_ramp_time)
+        self._init_surface(surface, np.asarray(plane_point, float), normal)
         self._p0 = np.array(params0, float)
         self._p_range = config.length_range if params_range is None else np.asarray(params_range, float)
         self._w0 = (float(stiffness0), float(damping0))
@@ -142,7 +150,7 @@ class Controller:
         self.problem: qpsolvers.Problem = self.buffer.problem
         self.solution: StepSolution | None = None
         self._reset_estimates()
-        self.record = StepRecord(x_d=self.x_d, params_hat=self.param_law.a)
+        self.record = StepRecord(x_d=self.x_d, params_hat=self.param_law.a, n_hat=self.belief.n_hat)
 
     # -- state ----------------------------------------------------------------------------
     def _reset_estimates(self) -> None:
@@ -171,6 +179,7 @@ class Controller:
             LawGains(_per_param(ct.gamma_a, npar, "gamma_a"), (phi - plo) ** 2, ct.forgetting_time))
         self.reference.offset = self._offset0
         self.recovery.reset()
+        self.belief.reset()
 
     def reset(self, theta0: np.ndarray, rotation_d: np.ndarray | None = None) -> None:
         """Start a run at θ0: estimates back to their initial values, the backend's state
@@ -216,8 +225,31 @@ class Controller:
 
     @property
     def contact_state(self) -> int:
-        """0 approach, 1 contact, 2 search (:mod:`forceqp.control.recovery`)."""
+        """0 approach, 1 contact, 2 search, 3 landing (:mod:`forceqp.control.recovery`)."""
         return self.recovery.state
+
+    def _init_surface(self, surface: SurfaceGeometry | None, point: np.ndarray,
+                      normal: np.ndarray) -> None:
+        """The believed surface and n̂ (:mod:`forceqp.control.surface`); on a curved one the
+        path is projected onto it."""
+        ct = self.config
+        geometry = SurfaceGeometry("plane", point, normal) if surface is None else surface
+        self.belief = BelievedSurface(geometry, ct.normal_estimation, ct.normal_filter_time)
+        if geometry.curved:
+            self.path = ProjectedPath(self.path, geometry)
+
+    def _surface_at(self, s: Sensed, fd: float) -> None:
+        """n̂ and the offset of the admittance at the tool (n̂·x + s(x)) for this step."""
+        ref, rec, b = self.reference, self.recovery, self.belief
+        pen = b.update(s.x, s.xdot, s.force_vec, rec.state == CONTACT, rec.threshold(fd), self.dt)
+        n = b.n_hat
+        ref.n[:] = n
+        ref.offset = pen + (n[0] * s.x[0] + n[1] * s.x[1] + n[2] * s.x[2])
+
+    @property
+    def n_hat(self) -> np.ndarray:
+        """n̂ of the last step (a live view)."""
+        return self.belief.n_hat
 
     @property
     def params_hat(self) -> np.ndarray:
@@ -227,7 +259,8 @@ class Controller:
     # -- one control period ---------------------------------------------------------------
     def step(self, s: Sensed | np.ndarray, dtheta: np.ndarray | None = None,
              force: float | None = None, *, x: np.ndarray | None = None,
-             xdot: np.ndarray | None = None, rotation: np.ndarray | None = None) -> np.ndarray:
+             xdot: np.ndarray | None = None, rotation: np.ndarray | None = None,
+             force_vector: np.ndarray | None = None) -> np.ndarray:
         """ω_k for one reading (module docstring); a view valid until the next step.
 
         Either a plant's :class:`Sensed` reading, or, in a user's own loop, the joint angles θ
@@ -236,9 +269,15 @@ class Controller:
         rotation may be passed too (``x``, ``xdot``, ``rotation``, e.g. from an external
         measurement); otherwise they are the controller's own model of the arm with the current
         estimate p̂: x = x(θ, p̂), ẋ = J_pos(θ, p̂) θ̇ = Y(θ, θ̇) p̂, R = R(θ).
+        ``force_vector``: the sensor's world-frame force on the tool (N), which
+        ``normal_estimation = "force"`` needs (default: none, n̂ then stays the model's).
         """
         if not isinstance(s, Sensed):
             s = self._reading(s, dtheta, force, x, xdot, rotation)
+            if force_vector is None:
+                s.force_vec[:] = math.nan
+            else:
+                s.force_vec[:] = force_vector
         return self._step(s)
 
     def _reading(self, theta, dtheta, force, x, xdot, rotation) -> Sensed:
@@ -281,11 +320,15 @@ class Controller:
         finite = math.isfinite(f)
         # 0. contact state; the believed plane moves to where a searched-for contact returns
         delta = self.offset_hat
+        if self.belief.per_step:
+            self._surface_at(s, fd)
         pen_nom, pen_rate = penetration_and_rate(ref.offset, ref.n, s.x, s.xdot)
         pen = pen_nom + delta
         rec = self.recovery
         if rec.update(f, fd, pen, dt):
-            ref.offset += f / W[0] - pen_nom
+            moved = f / W[0] - pen_nom
+            ref.offset += moved
+            self.belief.shift += moved
             if self.estimate_offset:
                 W[2] = 0.0
             delta = 0.0
@@ -313,8 +356,8 @@ class Controller:
             else:
                 skipped = 1
         # 2-4. reference, box, step problem
-        b = ref.compute(s.x, self.x_d, self.xdot_d, s.R, self.R_d, fd, W[0],
-                        self.admittance_damping, delta, rec.search_rate)
+        b = ref.compute(s.x, self.x_d, self.xdot_d, s.R, self.R_d, rec.force_reference(fd), W[0],
+                        self.admittance_damping, delta, rec.search_rate, rec.rate_limit)
         rb = robot.limits
         escape_box(s.theta, rb.theta_min, rb.theta_max, rb.dtheta_min, rb.dtheta_max, ct.alpha,
                     self.lb, self.ub)
@@ -344,6 +387,7 @@ class Controller:
         r.eq_residual, r.box_violation = eqr, boxv
         r.status, r.fell_back, r.adapt_skipped = sol.status, fell_back, skipped
         r.contact_state = rec.state
+        r.n_hat = self.belief.n_hat
         r.solve_ns, r.setup_ns = sol.solve_ns, sol.setup_ns
         return omega
 

@@ -8,7 +8,7 @@ live views, valid until the next step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,12 +30,14 @@ class StepRecord:
         status: the backend's status.
         fell_back: 1 when the fallback's answer was applied.
         adapt_skipped: 1 when a non-finite reading skipped the adaptation.
-        contact_state: 0 approach, 1 contact, 2 search (:mod:`forceqp.control.recovery`).
+        contact_state: 0 approach, 1 contact, 2 search, 3 landing (:mod:`forceqp.control.recovery`).
+        n_hat: the normal estimate n̂ the step used (a view; :mod:`forceqp.control.surface`).
         solve_ns, setup_ns: the backend's solve and setup time (ns).
     """
 
     x_d: np.ndarray
     params_hat: np.ndarray
+    n_hat: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     t: float = 0.0
     orientation_error: float = 0.0
     force_d: float = 0.0

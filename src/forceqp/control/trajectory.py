@@ -6,6 +6,10 @@ Paths (orientation is held at its initial value in the "pose" task):
 - ``circle``: x_d = c + r (cos(ωt) u + sin(ωt) v).
 - ``rhodonea``: x_d = c + sin(kωt) (A_u cos(ωt) u + A_v sin(ωt) v).
 
+On a curved believed surface (sphere, cylinder) any path is projected onto it along its normal
+(:class:`ProjectedPath`): x_p = p(x_d), the closest surface point, and ẋ_p = dp/dx · ẋ_d; a
+circle around a sphere's axis becomes a circle of latitude.
+
 Force profiles: ``constant`` F_d = value; ``sine`` F_d = offset + amplitude · sin(ωt).
 Each object is built once per run and evaluated per step without allocation beyond the
 returned small arrays (``out`` buffers may be passed).
@@ -18,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from ..plants.contact import CYLINDER, SurfaceGeometry, surface_frame
 
 
 @njit(cache=True)
@@ -113,6 +119,40 @@ class RhodoneaPath(Path):
         da_u = dg * au * c - g * au * w * s
         da_v = dg * av * s + g * av * w * c
         _combine(x_out, v_out, self.center, self.u, self.v, a_u, a_v, da_u, da_v)
+
+
+@njit(cache=True)
+def _project(shape, offset, normal, center, axis, radius, x, v, n):
+    """x ← p(x), v ← dp/dx v on the surface (sphere: (R/d)(I − n nᵀ) v; cylinder: the axial part
+    of v kept, the rest scaled the same way), d the distance from the centre or axis."""
+    s = surface_frame(shape, offset, normal, center, axis, radius, x, n, x)
+    d = radius - s
+    scale = radius / d if d > 0.0 else 1.0
+    vn = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
+    va = 0.0
+    if shape == CYLINDER:
+        va = axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2]
+    for i in range(3):
+        a_i = va * axis[i] if shape == CYLINDER else 0.0
+        v[i] = a_i + scale * (v[i] - vn * n[i] - a_i)
+
+
+class ProjectedPath(Path):
+    """A path projected onto a (believed) curved surface along its normal (module docstring):
+    x_p = p(x_d), ẋ_p = dp/dx · ẋ_d, for the ``base`` path's x_d, ẋ_d."""
+
+    def __init__(self, base: Path, surface: SurfaceGeometry) -> None:
+        self.base, self.surface = base, surface
+        self.type = base.type
+        self._n = np.zeros(3)
+
+    def segment_starts(self) -> np.ndarray:
+        return self.base.segment_starts()
+
+    def evaluate(self, t: float, x_out: np.ndarray, v_out: np.ndarray) -> None:
+        self.base.evaluate(t, x_out, v_out)
+        g = self.surface
+        _project(g.code, g.offset, g.normal, g.center, g.axis, g.radius, x_out, v_out, self._n)
 
 
 class ForceProfile:

@@ -28,7 +28,12 @@ def columns(n: int = 7, n_params: int = 4) -> tuple[str, ...]:
         + ("eq_residual", "box_violation", "angle_violation", "velocity_violation", "qdot_norm",
            "qdot_track_err", "status",
            "fallback", "adapt_skipped", "contact_state", "solve_us", "step_us")
+        + NORMAL_COLUMNS
     )
+
+
+#: The normal estimate n̂ of the step (:mod:`forceqp.control.surface`), after the chapter's columns.
+NORMAL_COLUMNS = ("n_hat_x", "n_hat_y", "n_hat_z")
 
 
 #: The columns of the chapter's arm (7 joints, 4 lengths).
@@ -47,7 +52,8 @@ SCALAR_COLUMNS = ("t", "ori_err_rad", "force_n", "force_true_n", "force_d_n", "k
 
 
 @njit(cache=True)
-def _write_row(row, scalars, dest, theta, o_theta, omega, o_dtheta, x, o_x, x_d, o_xd, p_hat, o_p):
+def _write_row(row, scalars, dest, theta, o_theta, omega, o_dtheta, x, o_x, x_d, o_xd, p_hat, o_p,
+               n_hat, o_n):
     """row[dest[i]] = scalars[i]; the vectors at their first columns' offsets."""
     for i in range(dest.shape[0]):
         row[dest[i]] = scalars[i]
@@ -57,6 +63,7 @@ def _write_row(row, scalars, dest, theta, o_theta, omega, o_dtheta, x, o_x, x_d,
     for i in range(3):
         row[o_x + i] = x[i]
         row[o_xd + i] = x_d[i]
+        row[o_n + i] = n_hat[i]
     for i in range(p_hat.shape[0]):
         row[o_p + i] = p_hat[i]
 
@@ -71,7 +78,8 @@ class Recorder:
         col = {name: i for i, name in enumerate(self.columns)}
         self._dest = np.array([col[c] for c in SCALAR_COLUMNS], dtype=np.int64)
         self._scalars = np.zeros(len(SCALAR_COLUMNS))
-        self._o = (col["theta_1"], col["dtheta_1"], col["x"], col["x_d"], col["a_hat_1"])
+        self._o = (col["theta_1"], col["dtheta_1"], col["x"], col["x_d"], col["a_hat_1"],
+                   col["n_hat_x"])
         self.step_us = col["step_us"]
         self.rows = 0
 
@@ -89,7 +97,7 @@ class Recorder:
         v[16], v[17], v[18] = r.contact_state, r.solve_ns * 1e-3, step_us
         o = self._o
         _write_row(self.data[k], v, self._dest, s.theta, o[0], omega, o[1], s.x, o[2], r.x_d, o[3],
-                   r.params_hat, o[4])
+                   r.params_hat, o[4], r.n_hat, o[5])
         self.rows = k + 1
 
     def set_step_us(self, k: int, step_us: float) -> None:

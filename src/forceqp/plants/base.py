@@ -23,9 +23,12 @@ class Sensed:
         R: the tool's true rotation (3×3).
         force: the force sensor's normal reading (N; NaN when the sensor gives nothing).
         force_true: the true normal contact force (N), for the record only.
+        force_vec: the force sensor's reading as a world-frame vector (N): the force the
+            surface exerts on the tool (normal and friction parts); NaN when the sensor gives
+            nothing or the reading has no vector.
     """
 
-    __slots__ = ("t", "theta", "dtheta", "x", "xdot", "R", "force", "force_true")
+    __slots__ = ("t", "theta", "dtheta", "x", "xdot", "R", "force", "force_true", "force_vec")
 
     def __init__(self, n: int) -> None:
         self.t = 0.0
@@ -36,6 +39,7 @@ class Sensed:
         self.R = np.eye(3)
         self.force = 0.0
         self.force_true = 0.0
+        self.force_vec = np.zeros(3)
 
 
 class Plant(ABC):

@@ -4,7 +4,9 @@
 
 sensing at θ_k on the true arm p: x_k = x(θ_k, p), ẋ_k = J(θ_k, p) ω_{k−1} = Y(θ_k, ω_{k−1}) p
 (θ̇ is the last command), the true force F_k = max(0, k_p s_k + k_d ṡ_k) for s_k > 0
-(:class:`~forceqp.plants.contact.Surface`) and its reading (:class:`~forceqp.plants.contact.ForceSensor`).
+(:class:`~forceqp.plants.contact.Surface`: a plane, sphere or cylinder, s_k and ṡ_k along
+the true normal n(x_k)) and its reading (:class:`~forceqp.plants.contact.ForceSensor`); the
+tool is a point without friction, so the reading's vector is F_meas n(x_k).
 """
 
 from __future__ import annotations
@@ -86,4 +88,5 @@ class KinematicPlant(Plant):
         np.dot(Y, self.params, out=s.xdot)
         s.force_true = self.surface.force(s.x, s.xdot, t)[0]
         s.force = self.sensor.measure(s.force_true, t)
+        np.multiply(self.surface.normal_now, s.force, out=s.force_vec)
         return s

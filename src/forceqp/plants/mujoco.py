@@ -44,6 +44,13 @@ then the sensor faults (:class:`~forceqp.plants.contact.ForceSensor`: noise, bia
 ``force_true`` is the normal component of the tool–surface contact force (``mj_contactForce``)
 over the same step.
 
+On a sphere or cylinder (:mod:`forceqp.plants.mujoco_model`) the normal n above is the shape's
+at the tool sphere's centre (the contact normal of a sphere on a sphere or capsule), evaluated
+with the mount's current position (:func:`~forceqp.plants.contact.surface_frame`) at each
+physics step before the friction and at the latch. The reading's vector ``force_vec`` is the
+force the surface exerts on the tool, −R_site f_s (normal force and friction), with the sensor's
+noise and bias added along n (NaN in a dropout).
+
 World faults act physically at the first sensing time ≥ their time: loss of contact moves the
 surface body and its spring's anchor away along −n by the fault's distance (the spring keeps
 its deflection and the surface springs to its new rest); a stiffness jump multiplies the slide
@@ -68,7 +75,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .contact import ForceSensor
+from .contact import ForceSensor, surface_frame
 from . import mujoco_model as mm
 from .base import Plant, Sensed
 
@@ -127,6 +134,13 @@ def _sensor_reading(R, f, n, world):
         world[r] = R[r, 0] * f[0] + R[r, 1] * f[1] + R[r, 2] * f[2]
         out += n[r] * world[r]
     return -out
+
+
+@njit(cache=True)
+def _force_vector(world, n, extra, out):
+    """out = −world + extra n (the force on the tool, with the sensor's error along n)."""
+    for r in range(3):
+        out[r] = -world[r] + extra * n[r]
 
 
 @njit(cache=True)
@@ -212,6 +226,14 @@ class MujocoPlant(Plant):
         self._loss = (float(contact_loss_time), float(contact_loss_distance))
         self._jump = (float(stiffness_jump_time), float(stiffness_jump_factor))
         self.normal = np.array(geometry.plane_normal, float)
+        # the contact normal: the plane's own array, or the curved shape's at the tool sphere
+        self._shape = geometry.surface()
+        self._n_loc = self.normal if not self._shape.curved else self.normal.copy()
+        self._p_loc = np.zeros(3)
+        self._tool_geom_pos = self.d.geom_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM,
+                                                                 mm.TOOL_GEOM)]
+        self._surf_pos = self.d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY,
+                                                       mm.SURFACE_BODY)]
         self.kp = np.array(geometry.kp, float)
         self.kv = np.array(geometry.kv, float)
         self._ratio = self.kv / self.kp
@@ -255,6 +277,7 @@ class MujocoPlant(Plant):
         self._jump_done = self._jump[0] < 0.0
         self.sensor.reset()
         mujoco.mj_forward(m, d)  # all stages at the initial state (step() expects mj_step1's)
+        self._local_normal()
         self._h_over_2m = 0.5 * self.h / self._tangential_mass()
         self._f_normal = self._contact_force()
         self._latch_sensor()
@@ -267,7 +290,7 @@ class MujocoPlant(Plant):
         self._jac_current = True
         minv_jt = np.zeros((3, m.nv))
         mujoco.mj_solveM(m, d, minv_jt, self._jacp)
-        P = np.eye(3) - np.outer(self.normal, self.normal)
+        P = np.eye(3) - np.outer(self._n_loc, self._n_loc)
         lam = np.linalg.eigvalsh(P @ self._jacp @ minv_jt.T @ P)[-1]
         return 1.0 / lam if lam > 0.0 else math.inf
 
@@ -287,6 +310,7 @@ class MujocoPlant(Plant):
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         last = self._nsub - 1
         xfrc, mu = self._xfrc, self.friction
+        curved = self._shape.curved
         for j in range(self._nsub):
             # the data holds the position and velocity stages at the current state (mj_step1):
             # mj_step2 adds the actuation/acceleration stages with this ctrl and integrates,
@@ -295,7 +319,9 @@ class MujocoPlant(Plant):
             if mu > 0.0 and self._f_normal > 0.0 and d.ncon:  # in contact now, pressed last step
                 if not self._jac_current:  # sense() left the Jacobian of this very state
                     mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
-                self._f_tangential = _coulomb(self._jacp, d.qvel, self.normal, mu,
+                if curved:
+                    self._local_normal()
+                self._f_tangential = _coulomb(self._jacp, d.qvel, self._n_loc, mu,
                                               self._f_normal, V_SLIP, self._h_over_2m,
                                               self._xpos, self._tool_com, xfrc)
             elif self._f_tangential:
@@ -304,6 +330,8 @@ class MujocoPlant(Plant):
             step2(m, d)
             self._f_normal = self._contact_force()  # before mj_step1 replaces the constraints
             if j == last:
+                if curved:
+                    self._local_normal()
                 self._latch_sensor()
             step1(m, d)
             self._jac_current = False
@@ -333,6 +361,7 @@ class MujocoPlant(Plant):
         if not (self._loss_done and self._jump_done) and self._apply_faults(t):
             mujoco.mj_forward(m, d)  # the state or a spring changed: all stages again
             self._f_normal = self._contact_force()  # the forces of the moved world
+            self._local_normal()
             self._latch_sensor()
         # positions and velocities are current (mj_step1): kinematics, Jacobian, encoders
         mujoco.mj_jacSite(m, d, self._jacp, None, self._site)
@@ -341,7 +370,15 @@ class MujocoPlant(Plant):
                 s.theta, s.dtheta, s.x, s.R, s.xdot)
         s.force_true = self._f_normal
         s.force = self.sensor.measure(self._f_sensor_n, t)
+        _force_vector(self._f_sensor_world, self._n_loc, s.force - self._f_sensor_n, s.force_vec)
         return s
+
+    def _local_normal(self) -> None:
+        """The contact normal of a curved shape at the tool sphere's centre now (module docstring)."""
+        g = self._shape
+        if g.curved:
+            surface_frame(g.code, g.offset, g.normal, self._surf_pos, g.axis, g.radius,
+                          self._tool_geom_pos, self._n_loc, self._p_loc)
 
     def _contact_force(self) -> float:
         """The contact normal force of the acceleration stage just computed (N)."""
@@ -353,7 +390,7 @@ class MujocoPlant(Plant):
 
     def _latch_sensor(self) -> None:
         """Store the F/T sensor's reading of the acceleration stage just computed."""
-        self._f_sensor_n = _sensor_reading(self._xmat, self._sdata, self.normal,
+        self._f_sensor_n = _sensor_reading(self._xmat, self._sdata, self._n_loc,
                                            self._f_sensor_world)
 
     # -- readings (also for tests): the forces of the last physics step ----------------

@@ -24,6 +24,12 @@ turns it into an ``mujoco.MjSpec`` without going through URDF or meshes:
   F = k_p s (plus the contact's own, much smaller compliance). Gravity is compensated on the
   arm bodies and on the surface body (MuJoCo's ``gravcomp``), so the plane rests where the
   scenario puts it.
+* a sphere or a cylinder (``shape``) is the matching geom on the same sprung mount: the body
+  sits at the shape's centre and slides along ``plane_normal`` (the mount direction); the
+  sphere is a sphere geom of the shape's radius, the cylinder a capsule of that radius along
+  ``axis`` with half-length :data:`SURFACE_HALF`'s lateral extent (its side is the cylinder;
+  MuJoCo's sphere–capsule contact is analytic). The tool sphere's centre is then r above the
+  tool point along the shape's normal at the tool point at θ0.
 * the tool–surface contact is one explicit, frictionless contact pair (condim 1) with the
   stiffest normal contact MuJoCo allows at the timestep (time constant 2·timestep, damping
   ratio 1) and a constant impedance :data:`CONTACT_SOLIMP`; all other collisions are off. The
@@ -48,6 +54,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import PlantError
+from .contact import SurfaceGeometry
 
 #: Names inside the generated model.
 TOOL_SITE = "tool"
@@ -93,6 +100,8 @@ class PlantGeometry:
         gravity: gravity on (−9.81 m/s² along world z) or off.
         theta0: the configuration at which the sphere's centre is put r above the tool point.
         kp, kv: servo gains per arm joint (N·m/rad, N·m·s/rad).
+        shape, radius, axis: "plane" (default), or a "sphere" / "cylinder" of ``radius`` (m)
+            centred at ``plane_point`` (the cylinder along the unit ``axis``).
     """
 
     tool_frame: int
@@ -108,6 +117,14 @@ class PlantGeometry:
     theta0: np.ndarray
     kp: np.ndarray
     kv: np.ndarray
+    shape: str = "plane"
+    radius: float = 0.0
+    axis: np.ndarray | None = None
+
+    def surface(self) -> SurfaceGeometry:
+        """The surface's shape at rest (:class:`~forceqp.plants.contact.SurfaceGeometry`)."""
+        return SurfaceGeometry(self.shape, self.plane_point, self.plane_normal,
+                               center=self.plane_point, radius=self.radius, axis=self.axis)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -213,6 +230,8 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
     pin.framesForwardKinematics(model, data, configuration(model, geo.theta0))
     R_tool0 = data.oMf[geo.tool_frame].rotation
     r = float(geo.tool_radius)
+    if geo.shape != "plane":  # r above the tool point along the shape's normal there
+        n = geo.surface().normal_at(data.oMf[geo.tool_frame].translation)
     tool.add_geom(name=TOOL_GEOM, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0.0, 0.0],
                   pos=R_tool0.T @ (r * n), contype=0, conaffinity=0, mass=0.0,
                   rgba=[0.9, 0.2, 0.2, 1.0])
@@ -223,7 +242,7 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
 
     # the sprung surface: body frame at p0 with z = n; top face at the body origin
     surf = spec.worldbody.add_body(name=SURFACE_BODY, pos=np.asarray(geo.plane_point, float),
-                                   quat=_quat(_frame_with_z(n)))
+                                   quat=_quat(_frame_with_z(np.asarray(geo.plane_normal, float))))
     lat, thick = SURFACE_HALF
     m_s = float(geo.surface_mass)
     surf.explicitinertial = True
@@ -234,9 +253,19 @@ def build_spec(model: pin.Model, geo: PlantGeometry) -> mujoco.MjSpec:
                    stiffness=[float(geo.stiffness), 0.0, 0.0],
                    damping=[float(geo.damping), 0.0, 0.0], springref=0.0,
                    limited=mujoco.mjtLimited.mjLIMITED_FALSE)
-    surf.add_geom(name=SURFACE_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lat, lat, thick],
-                  pos=[0.0, 0.0, -thick], contype=0, conaffinity=0, mass=0.0,
-                  rgba=[0.6, 0.6, 0.7, 1.0])
+    if geo.shape == "sphere":
+        surf.add_geom(name=SURFACE_GEOM, type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                      size=[float(geo.radius), 0.0, 0.0], contype=0, conaffinity=0, mass=0.0,
+                      rgba=[0.6, 0.6, 0.7, 1.0])
+    elif geo.shape == "cylinder":
+        R_geom = _frame_with_z(np.asarray(geo.plane_normal, float)).T @ _frame_with_z(np.asarray(geo.axis, float))
+        surf.add_geom(name=SURFACE_GEOM, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                      size=[float(geo.radius), lat, 0.0], quat=_quat(R_geom), contype=0,
+                      conaffinity=0, mass=0.0, rgba=[0.6, 0.6, 0.7, 1.0])
+    else:
+        surf.add_geom(name=SURFACE_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=[lat, lat, thick],
+                      pos=[0.0, 0.0, -thick], contype=0, conaffinity=0, mass=0.0,
+                      rgba=[0.6, 0.6, 0.7, 1.0])
     spec.add_pair(name="tool_surface", geomname1=TOOL_GEOM, geomname2=SURFACE_GEOM, condim=1,
                   solref=[2.0 * geo.timestep, 1.0], solimp=list(CONTACT_SOLIMP),
                   margin=0.0, gap=0.0)

@@ -122,7 +122,8 @@ def mujoco_plant(scenario: Scenario, robot: RobotModel | None = None,
                            plane_normal=np.asarray(sf.normal, float), stiffness=sf.stiffness,
                            damping=sf.damping, friction=ps.friction, tool_radius=ps.tool_radius,
                            surface_mass=ps.surface_mass, timestep=ps.timestep, gravity=ps.gravity,
-                           theta0=theta0, kp=kp, kv=kv)
+                           theta0=theta0, kp=kp, kv=kv, shape=sf.shape, radius=sf.radius,
+                           axis=None if sf.axis is None else np.asarray(sf.axis, float))
     try:
         return MujocoPlant(model, geo, force_sensor(scenario),
                            contact_loss_time=f.contact_loss_time,
@@ -143,7 +144,8 @@ def make_plant(scenario: Scenario, robot: RobotModel | None = None) -> Plant:
                       contact_loss_time=f.contact_loss_time,
                       contact_loss_distance=f.contact_loss_distance,
                       stiffness_jump_time=f.stiffness_jump_time,
-                      stiffness_jump_factor=f.stiffness_jump_factor)
+                      stiffness_jump_factor=f.stiffness_jump_factor,
+                      geometry=sf.geometry() if sf.shape != "plane" else None)
     robot = robot_model(scenario) if robot is None else robot
     return KinematicPlant(robot, true_params(scenario), surface, force_sensor(scenario))
 
@@ -177,7 +179,8 @@ def controller(scenario: Scenario, solver: str | Backend = "reference", profile:
     robot = robot_model(sc) if robot is None else robot
     return cls(robot, params_estimate(sc), sf.believed_point, sf.normal, sf.stiffness_estimate,
                sf.damping_estimate, sc.path, sc.force, ct, sc.rows, sc.dt, backend, law=law,
-               fallback=fallback, relaxed=relaxed, rho=rho, params_range=params_range(sc))
+               fallback=fallback, relaxed=relaxed, rho=rho, params_range=params_range(sc),
+               surface=sf.geometry(believed=True) if sf.shape != "plane" else None)
 
 
 @dataclass

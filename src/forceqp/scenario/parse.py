@@ -36,7 +36,9 @@ from ..adaptation import available as adaptation_laws
 from ..control.config import ControllerConfig
 from ..control.trajectory import (CirclePath, ConstantForce, ForceProfile, Path, PointsPath,
                                  RhodoneaPath, SineForce)
+from ..control.surface import NORMAL_ESTIMATION
 from ..errors import RobotModelError, ScenarioError
+from ..plants.contact import SHAPES
 from ..robots.registry import ROBOTS
 from ..robots.urdf import load_chain, param_ranges
 from .schema import FaultSpec, PlantSpec, RobotSpec, Scenario, SurfaceSpec
@@ -311,6 +313,65 @@ def _check_param_ranges(top: _Reader, robot: RobotSpec, controller: "ControllerC
 
 
 
+def _unit(r: _Reader, k: str, default: Any = None) -> np.ndarray:
+    v = r.vector(k, 3, default)
+    if abs(np.linalg.norm(v) - 1.0) > UNIT_TOL:
+        raise r.err(k, f"must be a unit vector (norm {np.linalg.norm(v):.12g}, off 1 by more than 1e-9)")
+    return v
+
+
+#: Keys of ``[surface]`` by shape (besides stiffness, damping and their estimates).
+PLANE_KEYS = ("point", "point_estimate")
+CURVED_KEYS = ("center", "radius", "axis", "center_estimate", "radius_estimate")
+
+
+def _parse_surface(top: _Reader) -> SurfaceSpec:
+    """``[surface]``: shape = "plane" (default: point, normal, point_estimate), "sphere"
+    (center, radius) or "cylinder" (center, axis, radius), with center_estimate and
+    radius_estimate (default: the truth) and normal (default [0, 0, 1]: the physics plant's
+    mount direction). A key of another shape is an error."""
+    sr = _table(top, "surface", True)
+    assert sr is not None
+    shape = sr.string("shape", "plane", SHAPES)
+    kp = sr.number("stiffness", positive=True)
+    kd = sr.number("damping", positive=True)
+    kp_hat = sr.number("stiffness_estimate", kp, positive=True)
+    kd_hat = sr.number("damping_estimate", kd, positive=True)
+    if shape == "plane":
+        for k in CURVED_KEYS:
+            if sr.has(k):
+                raise sr.err(k, 'only with shape = "sphere" or "cylinder"')
+        point = sr.vector("point", 3)
+        normal = _unit(sr, "normal")
+        has_estimate = sr.raw("point_estimate", False) is not None
+        point_estimate = sr.vector("point_estimate", 3) if has_estimate else None
+        sr.finish()
+        return SurfaceSpec(point, normal, kp, kd, kp_hat, kd_hat, point_estimate)
+    for k in PLANE_KEYS:
+        if sr.has(k):
+            raise sr.err(k, f'only with shape = "plane" (a {shape} has center and radius)')
+    if shape == "sphere" and sr.has("axis"):
+        raise sr.err("axis", 'only with shape = "cylinder"')
+    center = sr.vector("center", 3)
+    radius = sr.number("radius", positive=True)
+    axis = _unit(sr, "axis") if shape == "cylinder" else None
+    normal = _unit(sr, "normal", [0.0, 0.0, 1.0])
+    center_est = sr.vector("center_estimate", 3) if sr.has("center_estimate") else None
+    radius_est = sr.number("radius_estimate", positive=True) if sr.has("radius_estimate") else None
+    sr.finish()
+    return SurfaceSpec(center, normal, kp, kd, kp_hat, kd_hat, shape=shape, radius=radius,
+                       axis=axis, center_estimate=center_est, radius_estimate=radius_est)
+
+
+def _orthonormal_axes(r: _Reader) -> tuple[np.ndarray, np.ndarray]:
+    """u, v unit and orthogonal (a path on a curved surface: its plane is free, the path is
+    projected onto the surface)."""
+    u, v = _unit(r, "u"), _unit(r, "v")
+    if abs(np.dot(u, v)) > UNIT_TOL:
+        raise r.err("v", f"u and v must be orthogonal (u·v = {np.dot(u, v):.3g})")
+    return u, v
+
+
 def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
     r = _table(top, "path", True)
     assert r is not None
@@ -322,14 +383,19 @@ def _parse_path(top: _Reader, surface: SurfaceSpec) -> Path:
             raise r.err("times", "must be strictly increasing")
         if times[0] != 0.0:
             raise r.err("times", f"must start at 0.0, got {times[0]}")
-        for i, p in enumerate(pts):
-            _on_plane(r, f"points[{i}]", p, surface.believed_point, surface.normal)
+        if surface.shape == "plane":
+            for i, p in enumerate(pts):
+                _on_plane(r, f"points[{i}]", p, surface.believed_point, surface.normal)
         path: Path = PointsPath(points=pts, times=times)
     else:
         center = r.vector("center", 3)
-        _on_plane(r, "center", center, surface.believed_point, surface.normal)
+        if surface.shape == "plane":
+            _on_plane(r, "center", center, surface.believed_point, surface.normal)
         omega = r.number("omega")
-        u, v = _in_plane_axes(r, surface.normal)
+        if surface.shape == "plane":
+            u, v = _in_plane_axes(r, surface.normal)
+        else:
+            u, v = _orthonormal_axes(r)
         if kind == "circle":
             path = CirclePath(center=center, radius=r.number("radius", positive=True), omega=omega,
                               u=u, v=v)
@@ -388,9 +454,21 @@ def _parse_controller(top: _Reader, n_params: int = 4) -> ControllerConfig:
         contact_timeout=r.number("contact_timeout", d.contact_timeout, positive=True),
         search_speed=r.number("search_speed", d.search_speed, positive=True),
         contact_recovery=r.boolean("contact_recovery", None),  # None: by law (recovers_contact)
+        **_contact_keys(r, d),
     )
     r.finish()
     return c
+
+
+def _contact_keys(r: _Reader, d: ControllerConfig) -> dict[str, Any]:
+    """The guarded approach and normal estimation keys of ``[controller]``."""
+    speed = r.number("approach_speed", positive=True) if r.has("approach_speed") else None
+    return dict(
+        approach_speed=speed,
+        force_ramp_time=r.number("force_ramp_time", d.force_ramp_time, positive=True),
+        normal_estimation=r.string("normal_estimation", d.normal_estimation, NORMAL_ESTIMATION),
+        normal_filter_time=r.number("normal_filter_time", d.normal_filter_time, positive=True),
+    )
 
 
 def _parse_faults(top: _Reader) -> FaultSpec:
@@ -475,20 +553,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
 
     robot = _parse_robot(top)
 
-    sr = _table(top, "surface", True)
-    assert sr is not None
-    point = sr.vector("point", 3)
-    normal = sr.vector("normal", 3)
-    if abs(np.linalg.norm(normal) - 1.0) > UNIT_TOL:
-        raise sr.err("normal", f"must be a unit vector (norm {np.linalg.norm(normal):.12g}, off 1 by more than 1e-9)")
-    kp = sr.number("stiffness", positive=True)
-    kd = sr.number("damping", positive=True)
-    has_estimate = sr.raw("point_estimate", False) is not None
-    point_estimate = sr.vector("point_estimate", 3) if has_estimate else None
-    surface = SurfaceSpec(point, normal, kp, kd,
-                          sr.number("stiffness_estimate", kp, positive=True),
-                          sr.number("damping_estimate", kd, positive=True), point_estimate)
-    sr.finish()
+    surface = _parse_surface(top)
 
     path = _parse_path(top, surface)
     force = _parse_force(top)

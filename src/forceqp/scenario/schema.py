@@ -18,6 +18,7 @@ from .. import adaptation
 from ..control.config import ControllerConfig
 from ..control.trajectory import ForceProfile, Path
 from ..errors import ScenarioError
+from ..plants.contact import SurfaceGeometry
 
 @dataclass(frozen=True)
 class RobotSpec:
@@ -66,6 +67,15 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class SurfaceSpec:
+    """The ``[surface]`` table: the true surface and the controller's belief of it.
+
+    shape: "plane" (``point``, unit ``normal``), "sphere" (``center``, ``radius``) or
+    "cylinder" (``center`` on the axis, unit ``axis``, ``radius``); on a curved shape ``point``
+    is the centre and ``normal`` the direction of the physics plant's sprung mount (and the
+    normal on the centre or axis). The belief: ``point_estimate`` (planes), ``center_estimate``,
+    ``radius_estimate`` (None: the truth).
+    """
+
     point: np.ndarray
     normal: np.ndarray
     stiffness: float
@@ -73,11 +83,32 @@ class SurfaceSpec:
     stiffness_estimate: float
     damping_estimate: float
     point_estimate: np.ndarray | None = None  # the controller's belief of ``point`` (None: point)
+    shape: str = "plane"
+    radius: float = 0.0
+    axis: np.ndarray | None = None
+    center_estimate: np.ndarray | None = None
+    radius_estimate: float | None = None
 
     @property
     def believed_point(self) -> np.ndarray:
-        """The point the controller believes the surface passes through (``point_estimate``)."""
+        """The point the controller believes the surface passes through (``point_estimate``;
+        the believed centre of a curved shape)."""
+        if self.shape != "plane":
+            return self.point if self.center_estimate is None else self.center_estimate
         return self.point if self.point_estimate is None else self.point_estimate
+
+    def geometry(self, believed: bool = False) -> SurfaceGeometry:
+        """The true (or, ``believed``, the controller's) shape as a
+        :class:`~forceqp.plants.contact.SurfaceGeometry`."""
+        if self.shape == "plane":
+            return SurfaceGeometry("plane", self.believed_point if believed else self.point,
+                                   self.normal)
+        radius = self.radius
+        if believed and self.radius_estimate is not None:
+            radius = self.radius_estimate
+        return SurfaceGeometry(self.shape, normal=self.normal,
+                               center=self.believed_point if believed else self.point,
+                               radius=radius, axis=self.axis)
 
 
 @dataclass(frozen=True)
