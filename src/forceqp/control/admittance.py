@@ -15,7 +15,9 @@ estimated from the force, n and the offset are set per step by the controller
 (:mod:`forceqp.control.surface`): n = n̂ at the tool and offset = s(x) + n̂·x, so that
 s = offset − n̂·x is the believed penetration. In the tangent plane (P_t = I − n nᵀ):
 
-    ẋ_t = P_t (ẋ_d + K_t (x_d − x)).
+    ẋ_t = P_t (ẋ_d + K_t (x_d − x))
+
+(on a curved surface with ẋ_d carried to the tool's depth, :meth:`forceqp.control.surface.BelievedSurface.transport`).
 
 Orientation (6-row "pose" task): ω_r = K_o · log(R_d Rᵀ) (world-frame rotation vector from the
 current to the desired orientation; R_d is held at the initial orientation). The task reference

@@ -241,7 +241,11 @@ class Controller:
     def _surface_at(self, s: Sensed, fd: float) -> None:
         """n̂ and the offset of the admittance at the tool (n̂·x + s(x)) for this step."""
         ref, rec, b = self.reference, self.recovery, self.belief
-        pen = b.update(s.x, s.xdot, s.force_vec, rec.state == CONTACT, rec.threshold(fd), self.dt)
+        n, r = ref.n, ref.b  # ṡ_r of the previous step: b[:3]·n = −ṡ_r
+        rate = -(n[0] * r[0] + n[1] * r[1] + n[2] * r[2])
+        pen = b.update(s.x, s.xdot, s.force_vec, rec.state == CONTACT, rec.threshold(fd), self.dt,
+                       rate)
+        b.transport(self.xdot_d, pen)
         n = b.n_hat
         ref.n[:] = n
         ref.offset = pen + (n[0] * s.x[0] + n[1] * s.x[1] + n[2] * s.x[2])
