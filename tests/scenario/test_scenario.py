@@ -12,10 +12,12 @@ SHIPPED = {"fixed-point-pjmi": 5.0, "fixed-point-pjmi-neg": 5.0, "fixed-points":
 
 
 ROBOT_SCENARIOS = {"iiwa14-circle", "panda-circle", "ur5e-circle", "panda-circle-mujoco"}
+CONTACT_SCENARIOS = {"sphere-polish", "cylinder-circle-mujoco", "circle-mujoco-guarded",
+                     "panda-circle-mujoco-guarded"}
 
 
 def test_every_shipped_scenario_loads():
-    assert set(shipped_scenarios()) == set(SHIPPED) | ROBOT_SCENARIOS
+    assert set(shipped_scenarios()) == set(SHIPPED) | ROBOT_SCENARIOS | CONTACT_SCENARIOS
     for name, duration in SHIPPED.items():
         sc = load_scenario(name)
         assert sc.robot.model == "iiwa-dh"

@@ -58,6 +58,10 @@ __all__ = ["Cell", "BenchResult", "DEFAULT_SOLVERS", "META_KEYS", "plan", "run_b
 #: The default backends (the default scenarios are every shipped one: the chapter's five, the robot
 #: scenarios and the physics-plant scenarios, listed at run time).
 DEFAULT_SOLVERS: tuple[str, ...] = ("rnn", "osqp", "proxqp", "clarabel", "pjmi", "reference")
+#: The contact scenarios (issue 21), left out of the default matrix (its 3-minute budget) and run
+#: with ``forceqp bench --scenarios`` these (README, "Contact").
+CONTACT_SCENARIOS: tuple[str, ...] = ("sphere-polish", "cylinder-circle-mujoco",
+                                      "circle-mujoco-guarded", "panda-circle-mujoco-guarded")
 DERIVED_COLUMNS = ("t", "pos_err_t_m", "sol_err", "obj_gap", "ya_err2", "omega_sq")
 RECORD = runner.CELL_RECORD
 ARTIFACTS = ("trace.csv", "summary.csv")
@@ -313,7 +317,8 @@ def run_bench(scenarios: Sequence[str] | None = None, solver_names: Sequence[str
 
     t0 = time.perf_counter()
     started = now_iso()
-    scenarios = list(scenarios) if scenarios else list(shipped_scenarios())
+    scenarios = list(scenarios) if scenarios else [s for s in shipped_scenarios()
+                                                   if s not in CONTACT_SCENARIOS]
     solver_names = list(solver_names) if solver_names else list(DEFAULT_SOLVERS)
     profiles = list(dict.fromkeys(profiles or ("default",)))
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1):
