@@ -416,7 +416,13 @@ def summary_frame(rows: Sequence[Mapping[str, Any]]):
 
 
 def coerce_summary(df):
-    """Cast a summary DataFrame's columns to :data:`SUMMARY_DTYPES` (strings as object)."""
+    """Cast a summary DataFrame's columns to :data:`SUMMARY_DTYPES` (strings as object); a float
+    column a file written before it existed lacks (``normal_err_rmse_deg``) is NaN, in its place."""
+    missing = [c for c in SUMMARY_COLUMNS if c not in df.columns and SUMMARY_DTYPES[c] == "float64"]
+    if missing:
+        for c in missing:
+            df[c] = math.nan
+        df = df[[*SUMMARY_COLUMNS, *(c for c in df.columns if c not in SUMMARY_COLUMNS)]]
     for c, d in SUMMARY_DTYPES.items():
         if d == "str":
             df[c] = df[c].astype(str)

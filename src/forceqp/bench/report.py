@@ -9,6 +9,11 @@ the folder × law × {reference, rnn} with the force RMSE after settle, the time
 contact until |F − F_d| stays below 1 N, and the final K̂p error, all computed from the rows
 and the cells' records.
 
+"Contact" (:func:`contact_lines`, issue 21): the impact peaks of the physics circles without and
+with the guarded approach, and the force, tangential and normal errors on the curved surfaces
+per backend and law, from this folder's rows and those of ``DIR/contact/summary.csv``
+(:data:`CONTACT_COMMAND`).
+
 Files ``DIR/sections/*.md`` (e.g. the robustness sweep's reading) are appended verbatim.
 """
 
@@ -21,6 +26,8 @@ from typing import Any, Iterable, Mapping
 from . import io as fio
 from . import runner
 from .claims import NOT_RUN, evaluate, evaluate_physics
+from ..errors import ForceQPError
+from ..scenario import load_scenario
 from .metrics import read_summary
 
 #: Regenerating results/ (written into results/README.md).
@@ -36,6 +43,16 @@ LAW_SECTION_SOLVERS = ("reference", "rnn")
 #: The command that fills that section for every shipped scenario.
 LAW_SECTION_COMMAND = ("forceqp bench --laws chapter normalized rls --solvers reference rnn "
                        "--jobs 2 --out DIR")
+
+
+#: The contact section (issue 21): (chapter's approach, guarded approach) scenario pairs, the
+#: curved-surface scenarios, and the command that writes their rows to ``results/contact``.
+CONTACT_PAIRS = (("circle-mujoco", "circle-mujoco-guarded"),
+                 ("panda-circle-mujoco", "panda-circle-mujoco-guarded"))
+CURVED_SCENARIOS = ("sphere-polish", "cylinder-circle-mujoco")
+CONTACT_COMMAND = ("forceqp bench --scenarios sphere-polish cylinder-circle-mujoco "
+                   "circle-mujoco-guarded panda-circle-mujoco-guarded --solvers reference rnn "
+                   "--laws rls chapter --jobs 2 --no-figures --out results/contact")
 
 
 def _g(v: Any, digits: int = 3) -> str:
@@ -138,6 +155,66 @@ def law_lines(rows: list[dict[str, Any]], cells: Mapping[tuple[str, str], Mappin
     return out
 
 
+def _desired_force(name: str) -> float:
+    """F_d at t = 0 of a shipped scenario (NaN if it cannot be loaded)."""
+    try:
+        return float(load_scenario(name).force(0.0))
+    except ForceQPError:
+        return math.nan
+
+
+def contact_lines(rows: list[dict[str, Any]], extra: list[dict[str, Any]]) -> list[str]:
+    """The "Contact" section (module docstring) from ``rows`` and ``extra`` (the contact folder's)."""
+    by = {}
+    for r in [*rows, *extra]:
+        if r["profile"] == "default":
+            by[(str(r["scenario"]), str(r["solver"]), str(r.get("adaptation", "chapter")))] = r
+    out = [f"Rows of this folder and of `contact/` (`{CONTACT_COMMAND}`). Impact peak: the largest true "
+           "contact force over the 0.5 s after the first contact (`impact_peak_n`); the guarded approach "
+           "limits the normal rate to `approach_speed` until the contact and lands with the force "
+           "reference ramped from the first reading to F_d over `force_ramp_time`.", ""]
+    table = ["| scenarios | backend | law | chapter's approach (N) | guarded (N) | guarded / F_d |",
+             "|---|---|---|---|---|---|"]
+    ratios, plain = [], []
+    for a, b in CONTACT_PAIRS:
+        fd = _desired_force(b)
+        for (sc, solver, law), rg in sorted(by.items()):
+            if sc != b or (a, solver, law) not in by:
+                continue
+            ru = by[(a, solver, law)]
+            pu, pg = float(ru["impact_peak_n"]), float(rg["impact_peak_n"])
+            ratios.append(pg / fd)
+            plain.append(pu / fd)
+            table.append(f"| {a} → {b} | {solver} | {law} | {_g(pu)} | {_g(pg)} | {_g(pg / fd)} |")
+    if ratios:
+        out += [f"With the guarded approach the impact peak is {_g(min(ratios))}–{_g(max(ratios))} × F_d "
+                f"over the {len(ratios)} (backend, law) pairs run both ways; with the chapter's approach "
+                f"{_g(min(plain))}–{_g(max(plain))} × F_d.", "", *table, ""]
+    else:
+        out += ["(no scenario pair run both with and without the guarded approach in these rows)", ""]
+    curved = [(k, r) for k, r in sorted(by.items()) if k[0] in CURVED_SCENARIOS]
+    if curved:
+        worst = max(curved, key=lambda kr: float(kr[1]["normal_err_rmse_deg"])
+                    if math.isfinite(float(kr[1]["normal_err_rmse_deg"])) else -1.0)
+        out += ["Curved surfaces (true geometry believed): force RMSE and tangential RMSE after the settle "
+                "time (tangential error with the true surface's normal at the tool), normal error RMSE "
+                "(angle between the controller's n̂ and the true normal at the traced tool point, over "
+                f"the contact steps). The largest normal error is {_g(worst[1]['normal_err_rmse_deg'])}° "
+                f"({worst[0][0]}, {worst[0][1]}, {worst[0][2]}).", "",
+                "| scenario | plant | normal estimation | backend | law | force RMSE (N) | tangential RMSE (m) | normal error RMSE (°) |",
+                "|---|---|---|---|---|---|---|---|"]
+        for (sc, solver, law), r in curved:
+            try:
+                how = load_scenario(sc).controller.normal_estimation
+            except ForceQPError:
+                how = "?"
+            out.append(f"| {sc} | {r['plant']} | {how} | {solver} | {law} | {_g(r['force_rmse_n'])} | "
+                       f"{_g(r['pos_rmse_m'])} | {_g(r['normal_err_rmse_deg'])} |")
+    else:
+        out.append("(no curved-surface scenario in these rows)")
+    return out
+
+
 # --------------------------------------------------------------------------------------
 
 
@@ -194,6 +271,9 @@ def write_readme(folder: str | Path, wall_s: float | None = None, ran: int | Non
     for c in claim_lines(rows, cells):
         lines += [f"- {c}", ""]
     lines += ["## Beyond the chapter: adaptation laws", "", *law_lines(rows, cells), ""]
+    sub = d / "contact" / "summary.csv"
+    extra = read_summary(sub).to_dict("records") if sub.is_file() else []
+    lines += ["## Contact", "", *contact_lines(rows, extra), ""]
     sec = sorted((d / "sections").glob("*.md")) if (d / "sections").is_dir() else []
     for s in sec:
         lines += [s.read_text(encoding="utf-8").rstrip(), ""]
