@@ -7,7 +7,9 @@ Per run: the impact peak (max true force over the 0.5 s after the first positive
 and as a multiple of F_d), max_i |θ̇_i − ω_i| (``qdot_track_err``) from 0.3 s after the first
 contact, the force RMSE |F_true − F_d| from 1 s after the first contact and after the
 scenario's settle time, the tangential RMSE after settle (metrics' definition, the local
-normal on a curved surface), and normal_err_rmse_deg.
+normal on a curved surface), and normal_err_rmse_deg (against the true normal at the traced tool
+point); on the physics plant also the RMSE of the angle between n̂ and the plant's own contact
+normal at the tool sphere (``normal_err_contact_deg``, the same contact steps).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ DEFAULT = ("circle-mujoco-guarded", "panda-circle-mujoco-guarded", "sphere-polis
            "cylinder-circle-mujoco")
 
 
-def measure(trace, scenario) -> dict:
+def measure(trace, scenario, contact_normals=None) -> dict:
     info = metrics.scenario_info(scenario)
     row = metrics.summarize(trace, info, solver="-", profile="-")
     t = trace.t.to_numpy()
@@ -39,13 +41,20 @@ def measure(trace, scenario) -> dict:
     track = trace.qdot_track_err.to_numpy()
     after03 = t >= t_c + 0.3 - 1e-9
     after1 = t >= t_c + 1.0 - 1e-9
+    extra = {}
+    if contact_normals is not None:
+        nh = trace[["n_hat_x", "n_hat_y", "n_hat_z"]].to_numpy()
+        on = np.isin(trace.contact_state.to_numpy(), (1, 3))
+        ang = np.degrees(np.arctan2(np.linalg.norm(np.cross(nh, contact_normals), axis=1),
+                                    np.einsum("ij,ij->i", nh, contact_normals)))
+        extra["normal_err_contact_deg"] = float(np.sqrt(np.mean(ang[on] ** 2)))
     return {
         "scenario": scenario.name, "first_contact_s": t_c,
         "impact_peak_n": row["impact_peak_n"], "impact_over_fd": row["impact_peak_n"] / fd[0],
         "track_err_after_0.3s": float(track[after03].max()) if after03.any() else np.nan,
         "force_rmse_after_1s": float(np.sqrt(np.mean((f - fd)[after1] ** 2))) if after1.any() else np.nan,
         "force_rmse_n": row["force_rmse_n"], "pos_rmse_m": row["pos_rmse_m"],
-        "normal_err_rmse_deg": row["normal_err_rmse_deg"],
+        "normal_err_rmse_deg": row["normal_err_rmse_deg"], **extra,
     }
 
 
@@ -72,8 +81,19 @@ def main() -> None:
     for name in a.scenarios:
         sc = with_keys(name, a.overrides) if a.overrides else load_scenario(name)
         sc = sc.with_overrides(duration=a.duration)
-        trace = forceqp.simulate(sc, solver=a.solver)
-        m = measure(trace, sc)
+        sim = forceqp.Simulation(sc, a.solver)
+        normals = None
+        if sc.plant.type == "mujoco":
+            normals = np.zeros((sc.steps, 3))
+
+            def observe(k, problem, solution, omega, fb, plant=sim.plant, out=normals):
+                out[k] = plant._n_loc  # the contact normal of the step just sensed
+
+            trace = sim.run(observer=observe)
+            normals = normals[: len(trace)]
+        else:
+            trace = sim.run()
+        m = measure(trace, sc, normals)
         print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in m.items()),
               flush=True)
 

@@ -22,10 +22,12 @@ from support import ERD_UR5, ur5_doc
 #: not from the code's own constant, with the columns later issues added where they say:
 #: `robot` right after `scenario` (issue #11); `plant` right after `robot`, `impact_peak_n` after
 #: `force_err_max_n`, `qdot_track_err_max` after `peak_qdot_norm` (issue #12, physics plant);
-#: `adaptation` right after `profile` (issue #13, adaptation laws).
+#: `adaptation` right after `profile` (issue #13, adaptation laws); `normal_err_rmse_deg` after
+#: `impact_peak_n` (issue #21, contact).
 ISSUE_SUMMARY_COLUMNS = (
     "scenario, robot, plant, solver, profile, adaptation, task, dt, duration, steps, pos_rmse_m, pos_err_max_m, "
-    "ori_rmse_rad, force_rmse_n, force_err_max_n, impact_peak_n, settle_time_s, max_angle_violation_rad, "
+    "ori_rmse_rad, force_rmse_n, force_err_max_n, impact_peak_n, normal_err_rmse_deg, settle_time_s, "
+    "max_angle_violation_rad, "
     "max_velocity_violation_rad_s, "
     "violation_steps, infeasible_steps, fallback_steps, failures, eq_residual_median, eq_residual_max, "
     "sol_err_median, sol_err_max, obj_gap_median, solve_us_median, solve_us_p99, solve_us_max, setup_us, "

@@ -36,6 +36,10 @@ def test_sphere_true_force_is_the_spring_damper_of_the_traced_tool_point():
     np.testing.assert_allclose(tr.force_true_n.to_numpy(), force, rtol=1e-9, atol=1e-9)
     assert (tr.force_true_n > 0).sum() > 1000  # in contact most of the run
     assert set(np.unique(tr.contact_state)) == {0, 1, 3}  # approach, landing, contact
+    # on the path after the landing: the tangential error (true normal at the tool) stays at µm
+    geo = metrics.surface_geometry(metrics.scenario_info(sc))
+    e_t = metrics.tangential_error(tr, sc.surface.normal, metrics.true_normals(tr, geo))
+    assert e_t[tr.t.to_numpy() >= 1.0].max() < 1e-5
 
 
 def test_guarded_approach_lands_near_the_desired_force_on_the_physics_plant():

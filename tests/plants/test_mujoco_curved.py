@@ -10,6 +10,7 @@ import numpy as np
 import forceqp
 from forceqp.plants import mujoco_model as mm
 from forceqp.scenario import load_scenario
+from forceqp.scenario.build import dynamic_model
 
 
 def test_cylinder_contact_normal_and_force_vector():
@@ -42,8 +43,6 @@ def test_cylinder_contact_normal_and_force_vector():
 
 def test_sphere_geom_touches_where_the_seam_says():
     sc = load_scenario("sphere-polish")
-    from forceqp.scenario.build import dynamic_model
-
     model, frame = dynamic_model(sc)
     sf = sc.surface
     geo = mm.PlantGeometry(tool_frame=frame, plane_point=np.asarray(sf.point), plane_normal=sf.normal,

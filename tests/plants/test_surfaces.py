@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from forceqp.plants.contact import Surface, SurfaceGeometry
+from forceqp.scenario import load_scenario
+from forceqp.scenario.build import make_plant
 
 RNG = np.random.default_rng(7)
 SHAPES = {
@@ -81,9 +83,6 @@ def test_curved_spring_damper_along_the_true_normal(shape):
 
 
 def test_kinematic_plant_force_vector_is_the_reading_along_the_true_normal():
-    from forceqp.scenario import load_scenario
-    from forceqp.scenario.build import make_plant
-
     sc = load_scenario("sphere-polish")
     plant = make_plant(sc)
     g = sc.surface.geometry()

@@ -9,6 +9,14 @@ off the believed surface (``[surface] point_estimate``, default ``point``; 1e-9)
 :class:`~forceqp.errors.ScenarioError` naming the file, the key and the problem. The schema is
 documented in README.md ("Scenario schema").
 
+``[surface] shape`` is "plane" (``point``, ``normal``, ``point_estimate``), "sphere" (``center``,
+``radius``) or "cylinder" (``center``, unit ``axis``, ``radius``), with ``center_estimate`` and
+``radius_estimate`` (default: the truth) and ``normal`` the physics mount's direction (default
+[0, 0, 1]); a key of another shape is an error, and a path on a curved surface is not checked
+against it (the controller projects it; its u, v must be orthonormal). ``[controller]``
+``approach_speed``, ``force_ramp_time``, ``normal_filter_time`` (> 0) and
+``normal_estimation`` ("model", "force") are README's "Contact".
+
 ``[robot]`` selects the arm with ``model``: the chapter's D-H iiwa (``"iiwa-dh"``, default:
 ``theta0``, the four limit vectors and ``lengths`` required), a shipped URDF robot
 (:data:`forceqp.robots.registry.ROBOTS`) or the user's own (``"urdf"`` with ``urdf``, a path
