@@ -17,7 +17,8 @@ SPEC_COLUMNS = (
        "box_violation", "angle_violation", "velocity_violation",
        "qdot_norm", "qdot_track_err",  # issue 12: measured joint speed and its distance to ω
        "status", "fallback",
-       "adapt_skipped", "contact_state", "solve_us", "step_us"]
+       "adapt_skipped", "contact_state", "solve_us", "step_us",
+       "n_hat_x", "n_hat_y", "n_hat_z"]  # issue 21: the normal estimate n̂
 )
 
 
