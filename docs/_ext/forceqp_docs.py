@@ -90,6 +90,12 @@ KEY_DOCS: dict[str, tuple[str, str]] = {
     "surface.stiffness_estimate": ("N/m", "initial estimate of k_p (default: the true value)"),
     "surface.damping_estimate": ("N s/m", "initial estimate of k_d (default: the true value)"),
     "surface.point_estimate": ("m", "the controller's belief of a point of the plane (default: `point`)"),
+    "surface.shape": ("", "plane (default), sphere or cylinder"),
+    "surface.center": ("m", "sphere: its centre; cylinder: a point of its axis"),
+    "surface.radius": ("m", "sphere or cylinder radius"),
+    "surface.axis": ("", "cylinder: unit axis direction"),
+    "surface.center_estimate": ("m", "the controller's belief of `center` (default: the truth)"),
+    "surface.radius_estimate": ("m", "the controller's belief of `radius` (default: the truth)"),
     "path": ("table", "the desired tool path on the believed surface"),
     "path.type": ("", '"points", "circle" or "rhodonea"'),
     "path.points": ("m", "points: the targets, each on the believed surface"),
@@ -127,6 +133,10 @@ KEY_DOCS: dict[str, tuple[str, str]] = {
     "controller.contact_timeout": ("s", "below the contact threshold this long before searching"),
     "controller.search_speed": ("m/s", "speed along −n while searching for a lost contact"),
     "controller.contact_recovery": ("", "default: on for every law but chapter"),
+    "controller.approach_speed": ("m/s", "guarded approach: the normal rate limit out of contact and while landing (unset: the chapter's (3.9))"),
+    "controller.force_ramp_time": ("s", "landing: the force reference ramps from the first reading to F_d over this time"),
+    "controller.normal_estimation": ("", "model (the believed surface's normal, default) or force (the measured force vector, friction removed)"),
+    "controller.normal_filter_time": ("s", "time constant of the force-based normal estimate"),
     "controller.objective": ("", "the step QP's objective (`forceqp objectives`): velocity (the chapter's, default), kinetic, repetitive, manipulability, weighted"),
     "controller.objective_gain": ("1/s", "κ of the repetitive and manipulability objectives"),
     "controller.joint_weights": ("", "the weighted objective's diag(w), one positive entry per joint"),
@@ -196,6 +206,10 @@ def _variants() -> list[tuple[str, dict]]:
     variant("kinematic plant table", lambda d: d.update(plant={"type": "kinematic"}))
     variant("weighted objective", lambda d: d.setdefault("controller", {}).update(
         objective="weighted", joint_weights=[1.0] * 7))
+    sphere = copy.deepcopy(next(d for n, d in docs if n == "sphere-polish.toml"))
+    sphere["surface"].update(center_estimate=sphere["surface"]["center"],
+                             radius_estimate=sphere["surface"]["radius"])
+    docs.append(("sphere with believed centre and radius", sphere))
     mujoco = next(d for n, d in docs if n == "circle-mujoco.toml")
     m = copy.deepcopy(mujoco)
     m["plant"] = {k: v for k, v in m["plant"].items() if k != "servo_bandwidth"}

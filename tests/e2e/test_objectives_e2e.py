@@ -30,7 +30,9 @@ BEFORE = {
 
 
 def _digest(tr: pd.DataFrame) -> str:
-    cols = [c for c in tr.columns if c not in ("solve_us", "step_us", "status")]
+    # the columns of the trace at 042ee2e (period_us: timing, added later; n_hat_*: issue 21)
+    cols = [c for c in tr.columns if c not in ("solve_us", "step_us", "period_us", "status")
+            and not c.startswith("n_hat_")]
     h = hashlib.sha256(np.ascontiguousarray(tr[cols].to_numpy(float)).tobytes())
     h.update("".join(tr.status).encode())
     return h.hexdigest()[:16]
