@@ -201,6 +201,41 @@ def test_rls_resets_on_a_contact_change_and_reidentifies():
     assert fl2.resets == 0
 
 
+@pytest.mark.parametrize("force", [8.0, 20.0, -20.0])
+def test_rls_reset_rule_relative_half(force):
+    """|e| > max(RESET_MIN_N, RESET_FRACTION·|F|) resets: with RESET_MIN_N < |e| the relative
+    half decides, |e| just below ½|F| keeps the information, just above resets it (R̃ ← I, the
+    prior ← Ŵ before the step). The reset step against a numpy twin of the module docstring's
+    recursion in scaled coordinates."""
+    from forceqp.adaptation.rls import RESET_FRACTION
+
+    eta = np.array([0.004, 0.01])
+    for frac, expected in ((0.95, 0), (1.05, 1)):
+        e = frac * RESET_FRACTION * abs(force)
+        assert e > RESET_MIN_N  # the absolute half is passed: the relative half decides
+        fl = force_law("rls")
+        for k in range(50):  # some information in R̃ (consistent data: no reset)
+            ek = exciting_eta(k)
+            fl.update(ek, float(fl.W @ ek), DT)
+        assert fl.resets == 0
+        W_before, R_before, prior_before = fl.W.copy(), fl.R.copy(), fl.prior.copy()
+        # η scaled so that the prediction ηᵀŴ is the reading y = F less e (with F's sign)
+        y = force
+        eta_k = eta * (y - math.copysign(e, y)) / float(W_before @ eta)
+        fl.update(eta_k, y, DT)
+        assert fl.resets == expected, (frac, force)
+        lam = math.exp(-DT / 0.5)
+        R0 = np.eye(2) if expected else R_before
+        prior = W_before if expected else prior_before
+        D = np.sqrt(np.array([1e9, 1e4]))
+        phi = D * eta_k
+        R = lam * R0 + (1 - lam) * np.eye(2) + np.outer(phi, phi)
+        g = phi * (y - float(eta_k @ W_before)) + (1 - lam) * (prior - W_before) / D
+        np.testing.assert_allclose(fl.R, R, rtol=1e-12)
+        np.testing.assert_allclose(fl.W, W_before + D * np.linalg.solve(R, g), rtol=1e-9)
+        np.testing.assert_array_equal(fl.prior, prior)
+
+
 # -- kinematic parameters ---------------------------------------------------------------
 
 

@@ -31,13 +31,14 @@ def test_state_machine_on_synthetic_readings():
     for _ in range(1000):
         assert rec.update(0.0, fd, -0.01, DT) is False
     assert rec.state == APPROACH and rec.search_rate == 0.0
-    rec.update(20.0, fd, 0.004, DT)
-    assert rec.state == CONTACT
+    # approach → contact is a first contact, not a return after a search: update says False
+    assert rec.update(20.0, fd, 0.004, DT) is False
+    assert rec.state == CONTACT and rec.search_rate == 0.0
     # below the threshold for 0.2 s: still contact; one step longer: search
     for _ in range(200):
-        rec.update(1.0, fd, 0.004, DT)
+        assert rec.update(1.0, fd, 0.004, DT) is False
     assert rec.state == CONTACT
-    rec.update(1.0, fd, 0.004, DT)
+    assert rec.update(1.0, fd, 0.004, DT) is False
     assert rec.state == SEARCH and rec.search_rate == 0.05
     # NaN readings change nothing
     for _ in range(500):
@@ -139,6 +140,20 @@ def test_without_recovery_the_moved_surface_is_never_found():
     tr = sim.run()
     t, f = tr["t"].to_numpy(), tr["force_true_n"].to_numpy()
     assert np.all(f[t >= 1.0] == 0.0) and SEARCH not in set(tr["contact_state"])
+
+
+def test_contact_timeout_is_used_by_a_law_that_recovers():
+    """rls (recovery on) with ``contact_timeout = 0.5``: the search starts 0.5 s after the
+    loss at t = 1 s, not after the default 0.2 s."""
+    d = circle(1.6, contact_loss_time=1.0, contact_loss_distance=0.03)
+    d["controller"]["adaptation"] = "rls"
+    d["controller"]["contact_timeout"] = 0.5
+    sim = Simulation(scenario_from_dict(d, source="<test>"), "reference")
+    assert sim.controller.recovery.timeout_s == 0.5
+    tr = sim.run()
+    t, cs = tr["t"].to_numpy(), tr["contact_state"].to_numpy()
+    assert np.all(cs[(t >= 1.0) & (t < 1.5 - 2e-3)] == CONTACT)
+    assert t[cs == SEARCH][0] == pytest.approx(1.5, abs=2e-3)  # measured 1.500 s
 
 
 def test_recovery_defaults_by_law():
