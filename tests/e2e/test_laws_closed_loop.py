@@ -163,6 +163,43 @@ def test_surface_20mm_higher_than_believed_needs_offset_estimation():
     assert force_rmse(sc0, tr0) > 10.0             # measured 93 N
 
 
+def test_a_searched_for_contact_returns_with_offset_estimation_normalized():
+    """The normalized law (no covariance reset to hide a stale kδ), the surface 20 mm higher
+    than believed (δ̂ ≈ 20 mm learned in contact), then a 3 cm loss at t = 1 s: when the
+    searched-for contact returns the believed plane moves there and kδ is zeroed (the old δ̂
+    would be counted twice); the force is regulated again."""
+    d = shipped("circle")
+    d["duration"] = 3.0
+    d["surface"]["point"] = [0.0, 0.0, 0.114]
+    d["surface"]["point_estimate"] = [0.0, 0.0, 0.094]
+    d["controller"]["estimate_surface_offset"] = True
+    d["faults"] = {"contact_loss_time": 1.0, "contact_loss_distance": 0.03}
+    sc, sim, tr = run(d, "normalized")
+    t, cs = tr["t"].to_numpy(), tr["contact_state"].to_numpy()
+    e = np.abs((tr["force_true_n"] - tr["force_d_n"]).to_numpy())
+    assert 2 in set(cs) and cs[-1] == 1                  # searched (1.2-1.65 s), found again
+    assert e[t >= 2.5].max() <= 0.5                       # measured 0.21 N (kδ kept: 20 N)
+    # the believed plane at the surface's new height, 0.114 - 0.03 (measured 0.08435 m)
+    assert sim.controller.reference.offset == pytest.approx(0.084, abs=1e-3)
+
+
+def test_printed_eta_with_offset_estimation():
+    """``eta = "printed"`` (the commanded rate (F_d − K̂p s)/K̂d, s = s_nom + δ̂ the penetration
+    the contact state uses) with offset estimation, the surface 20 mm higher than believed:
+    rls regulates the force (with s_nom − δ̂ in the rate: 20 N error)."""
+    d = shipped("circle")
+    d["duration"] = 3.0
+    d["surface"]["point"] = [0.0, 0.0, 0.114]
+    d["surface"]["point_estimate"] = [0.0, 0.0, 0.094]
+    d["controller"]["estimate_surface_offset"] = True
+    d["controller"]["eta"] = "printed"
+    sc, sim, tr = run(d, "rls")
+    t = tr["t"].to_numpy()
+    e = np.abs((tr["force_true_n"] - tr["force_d_n"]).to_numpy())
+    assert e[t >= 2.5].max() <= 1e-3                      # measured 3.1e-5 N
+    assert sim.controller.offset_hat == pytest.approx(0.02, abs=2e-3)  # measured 20.9 mm
+
+
 @pytest.mark.parametrize("law", ["chapter", "normalized", "rls"])
 def test_a_nan_reading_skips_adaptation_with_every_law(law):
     d = shipped("circle")

@@ -60,3 +60,39 @@ def test_given_pose_is_used():
                 rotation=np.eye(3)).copy()
     assert np.abs(wa - wb).max() > 1e-3
     assert dataclasses.is_dataclass(sc)
+
+
+@pytest.mark.parametrize("field", ["x", "xdot", "rotation"])
+def test_each_given_measurement_is_used_on_its_own(field):
+    """One of x, xdot, rotation passed alone: the controller acts as on a plant's reading
+    (:class:`Sensed`) with that field replaced and the others from its own model
+    (x(θ, p̂), Y(θ, θ̇) p̂, R(θ)), and differently from the call without it."""
+    from forceqp.plants.base import Sensed
+
+    sc = forceqp.load_scenario("circle")
+    given = {"x": np.array([0.02, -0.61, 0.09]), "xdot": np.array([0.03, -0.02, 0.01]),
+             "rotation": np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])}[field]
+    th0 = sc.robot.theta0.astype(float)
+    ctl = {k: forceqp.Controller.from_scenario(sc, solver="reference") for k in ("kw", "sensed", "own")}
+    for c in ctl.values():
+        c.reset(th0)
+    model = forceqp.Controller.from_scenario(sc, solver="reference").robot
+    rng = np.random.default_rng(3)
+    for k in range(5):
+        th = th0 + 0.01 * k
+        dth = rng.uniform(-0.2, 0.2, 7)
+        force = 15.0 + k
+        w_kw = ctl["kw"].step(th, dth, force, **{field: given}).copy()
+        s = Sensed(7)
+        s.t, s.theta[:], s.dtheta[:], s.force = k * sc.dt, th, dth, force
+        p = ctl["sensed"].params_hat.copy()
+        model.update(th)
+        s.x[:] = model.position_at(p)
+        s.xdot[:] = model.regressor(dth) @ p
+        s.R[:] = model.rotation()
+        setattr(s, "R" if field == "rotation" else field, given.copy())
+        w_s = ctl["sensed"].step(s).copy()
+        w_own = ctl["own"].step(th, dth, force).copy()
+        np.testing.assert_allclose(w_kw, w_s, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(ctl["kw"].params_hat, ctl["sensed"].params_hat)
+    assert np.abs(w_kw - w_own).max() > 1e-4, field
