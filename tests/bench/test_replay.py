@@ -8,7 +8,9 @@ to ``$FORCEQP_REPLAY_SHOT`` when that variable names a file.
 from __future__ import annotations
 
 import html.parser
+import json
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -201,6 +203,64 @@ def test_page_loads_without_errors_and_shows_the_arm(page, tmp_path):
     assert cyan.sum() > 30, f"{cyan.sum()} cyan pixels: no force arrow"
 
 
+#: Appended to a copy of the page: draws every frame and writes the force arrow's drawn length
+#: (shaft + head, m), visibility and position into <pre id="arrow-probe">.
+ARROW_PROBE = """<script>
+(function () {
+  var R = window.forceqpReplay, head = null, res = [];
+  R.viewer.scene.traverse(function (o) {
+    if (o.isMesh && o.material && o.material.color && o.material.color.getHex() === 0x4ad7ff) head = o;
+  });
+  var arrow = head.parent;
+  for (var k = 0; k < R.frames; k++) {
+    R.show(k);
+    var len = 0;
+    arrow.children.forEach(function (m) { len += m.scale.y; });
+    res.push([arrow.visible ? len : 0, arrow.position.x, arrow.position.y, arrow.position.z]);
+  }
+  var out = document.createElement("pre");
+  out.id = "arrow-probe";
+  out.textContent = JSON.stringify(res);
+  document.body.appendChild(out);
+})();
+</script>
+"""
+
+
+def _f32(b64: str) -> np.ndarray:
+    import base64
+
+    return np.frombuffer(base64.b64decode(b64), dtype="<f4").astype(float)
+
+
+def test_force_arrow_scale(run_dir, page, tmp_path):
+    """The arrow's length is |F| · 0.12 m / max|F_d| (the module docstring: the run's largest
+    desired force ↦ 12 cm), drawn at the tool: in the page's data and as the browser draws it."""
+    import pandas as pd
+
+    trace = pd.read_csv(run_dir / "trace.csv")
+    data = scene_data(trace, load_scenario("circle"))
+    assert trace["force_d_n"].abs().max() == 20.0
+    assert data["arrow_m_per_n"] == pytest.approx(0.12 / 20.0, rel=1e-12)
+    text = page.read_text(encoding="utf-8")
+    probe = tmp_path / "probe.html"
+    probe.write_text(text.replace("</body>", ARROW_PROBE + "</body>"), encoding="utf-8")
+    dom = _chromium(tmp_path, "--dump-dom", probe.resolve().as_uri() + "#paused")
+    m = re.search(r'<pre id="arrow-probe">(.*?)</pre>', dom.stdout, re.S)
+    assert m, dom.stderr[-2000:]
+    drawn = np.array(json.loads(m.group(1)))
+    force = _f32(data["force"])
+    assert len(drawn) == data["frames"] == len(force)
+    assert force.max() > 15.0  # the run pressed: the arrow is drawn long on some frames
+    expected = np.abs(force) * 0.12 / 20.0
+    expected[expected <= 1e-4] = 0.0  # shorter than 0.1 mm: hidden
+    np.testing.assert_allclose(drawn[:, 0], expected, rtol=1e-5, atol=1e-7)
+    # drawn from the tool (the last arm point), in the page's scene frame
+    tool = _f32(data["arm"]).reshape(data["frames"], data["points"], 3)[:, -1]
+    on = expected > 0
+    np.testing.assert_allclose(drawn[on, 1:], tool[on], atol=1e-6)
+
+
 # -- URDF arms (issue #11) -------------------------------------------------------------------
 
 
@@ -241,8 +301,11 @@ def test_urdf_run_replays_end_to_end(tmp_path):
     assert cli.main(["run", "ur5e-circle", "--solver", "reference", "--duration", "0.3", "--no-figures",
                      "--replay", "--out", str(out)]) == 0
     html = (out / "replay.html").read_text(encoding="utf-8")
-    assert '"robot": "ur5e' in html or "ur5e" in html
+    m = re.search(r'<script type="application/json" id="replay-data">(.*?)</script>', html, re.S)
+    page_data = json.loads(m.group(1))
+    assert (page_data["scenario"], page_data["solver"], page_data["robot"]) == ("ur5e-circle", "reference", "ur5e")
     import pandas as pd
 
-    data = scene_data(pd.read_csv(out / "trace.csv"), load_scenario("ur5e-circle"))
+    data = scene_data(pd.read_csv(out / "trace.csv"), load_scenario("ur5e-circle"), solver="reference")
     assert data["points"] == 8  # base, 6 joints, tool
+    assert page_data == json.loads(json.dumps(data))  # the page holds the run's scene
