@@ -15,7 +15,6 @@ def v1(W):
 
 
 def test_force_law_decreases_v1_and_converges_when_exciting():
-    rng = np.random.default_rng(0)
     fa = ForceAdaptation(4500.0, 15.0, GAMMA_W, [100, 1e6], [0.5, 1e4])
     v_prev = v1(fa.W)
     for k in range(40000):
@@ -27,7 +26,6 @@ def test_force_law_decreases_v1_and_converges_when_exciting():
         assert v <= v_prev + 1e-12
         v_prev = v
     np.testing.assert_allclose(fa.W, W_TRUE, rtol=1e-3)
-    assert rng is not None
 
 
 def test_force_law_with_printed_eta_is_the_printed_formula():

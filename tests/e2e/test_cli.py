@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import forceqp
 from forceqp.bench import metrics
 from forceqp.cli import main
 from forceqp.scenario import load_scenario, shipped_scenarios
@@ -288,7 +289,18 @@ def test_run_a_shipped_robot_scenario_with_figures(tmp_path, scenario):
     assert main(["run", scenario, "--solver", "rnn", "--duration", "0.4", "--out", str(out)]) == 0
     df = _check_summary_file(out / "summary.csv", 1)
     assert df.loc[0, "robot"] == scenario.split("-")[0]
+    assert (df.loc[0, "scenario"], df.loc[0, "solver"]) == (scenario, "rnn")
     assert _is_png(out / "figures" / f"{scenario}.png")
+    # the trace is the library's run of that scenario and backend (the oracle: forceqp.simulate)
+    trace = pd.read_csv(out / "trace.csv")
+    sc = forceqp.load_scenario(scenario)
+    n = sc.robot.n
+    _check_against_trace(df.iloc[0], trace, n)
+    lib = forceqp.simulate(sc, solver="rnn", duration=0.4)
+    cols = [f"theta_{i}" for i in range(1, n + 1)] + ["x", "y", "z", "force_true_n", "kp_hat"]
+    assert len(trace) == len(lib) == 400 and f"theta_{n + 1}" not in trace.columns
+    # (the CSV keeps 12 significant digits)
+    np.testing.assert_allclose(trace[cols].to_numpy(), lib[cols].to_numpy(), rtol=1e-11, atol=1e-12)
 
 
 def test_laws_lists_the_three_laws_of_issue_13(capsys):

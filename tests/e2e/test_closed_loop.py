@@ -122,7 +122,8 @@ def test_tilted_plane_circle():
     steady = trace["t"].to_numpy() >= 2.0
     assert tangential_error(trace, sc)[steady].max() < 1e-3
     ferr = np.abs(trace["force_true_n"] - trace["force_d_n"]).to_numpy()[steady]
-    assert ferr.max() < 3.0 and trace["force_true_n"].to_numpy()[steady].min() > 15.0
+    assert ferr.max() < 2e-4  # measured 4.3e-5 N
+    assert trace["force_true_n"].to_numpy()[steady].min() > 19.99  # measured 19.99998 N
     assert_no_limit_violation(trace)
 
 

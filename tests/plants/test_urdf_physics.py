@@ -40,3 +40,10 @@ def test_panda_circle_mujoco_tracks_without_breaking_limits():
     assert tr["angle_violation"].max() == 0.0
     assert tr.loc[tr["t"] >= 0.1, "velocity_violation"].max() <= 1e-6
     assert tr["qdot_track_err"].max() > 0.0  # the servo is a real one
+    # the tool presses: MuJoCo's contact force near F_d = 20 N over [2, 2.5) s, the sensor's
+    # reading the same force (no noise configured)
+    f, fd = steady["force_true_n"].to_numpy(), steady["force_d_n"].to_numpy()
+    assert np.all(fd == 20.0)
+    assert np.abs(f - fd).max() < 2.5  # measured 1.80 N (the chapter's law: K̂p learns slowly)
+    assert f.max() - f.min() < 0.3     # measured 0.09 N: a steady press, no chatter
+    np.testing.assert_allclose(steady["force_n"].to_numpy(), f, rtol=1e-9)

@@ -72,7 +72,7 @@ def test_user_urdf_runs_in_the_closed_loop(tmp_path):
     e = st[["x", "y", "z"]].to_numpy() - st[["x_d", "y_d", "z_d"]].to_numpy()
     e_t = np.linalg.norm(e[:, :2], axis=1)  # normal is z
     assert e_t.max() < 1e-3
-    assert abs(st.force_true_n.mean() - 20.0) < 3.0
+    assert abs(st.force_true_n.mean() - 20.0) < 0.01  # measured 1.3e-3 N
     assert tr.angle_violation.max() <= 1e-6 and tr.velocity_violation.max() <= 1e-6
 
 
