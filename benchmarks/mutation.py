@@ -31,7 +31,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: module (under src/forceqp/) -> (the tests that cover it, NUMBA_DISABLE_JIT)
 MODULES: dict[str, tuple[list[str], bool]] = {
-    "control/recovery.py": (["tests/control/test_recovery.py"], False),
+    "control/recovery.py": ([f"tests/control/test_recovery.py::test_{t}" for t in (
+        "state_codes_are_the_issues", "state_machine_on_synthetic_readings",
+        "a_short_dip_or_a_dropout_does_not_start_a_search",
+        "penetrating_the_believed_surface_without_force_starts_a_search")], False),
     "control/bounds.py": (["tests/control/test_bounds.py", "tests/control/test_kernel_twins.py"], True),
     "solvers/residual.py": (["tests/solvers/test_native_adapters.py::test_residuals_against_numpy",
                              "tests/solvers/test_native_adapters.py::test_residuals_of_a_non_finite_x_are_infinite",
@@ -55,9 +58,7 @@ def copy_tree(dest: Path) -> None:
     """The working tree's tracked and unignored files (uncommitted edits included) into dest."""
     files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
                            cwd=REPO, check=True, capture_output=True).stdout.split(b"\0")
-    if dest.exists():
-        shutil.rmtree(dest)
-    for f in files:
+    for f in files:  # (over an earlier copy: its numba caches stay valid, copy2 keeps mtimes)
         if not f:
             continue
         src = REPO / os.fsdecode(f)

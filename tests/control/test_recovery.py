@@ -64,9 +64,14 @@ def test_penetrating_the_believed_surface_without_force_starts_a_search():
     """The surface is lower than believed: the tool settles under the believed plane with no
     force; after the timeout the controller searches."""
     rec = ContactRecovery(timeout_s=0.2, search_speed=0.05)
-    for _ in range(201):
-        rec.update(0.0, 20.0, 0.004, DT)
-    assert rec.state == SEARCH
+    for _ in range(2):  # a fresh machine and a reset one start with no time spent low
+        for _ in range(200):
+            assert rec.update(0.0, 20.0, 0.004, DT) is False
+        assert rec.state == APPROACH and rec.low_s == pytest.approx(0.2)
+        assert rec.update(0.0, 20.0, 0.004, DT) is False
+        assert rec.state == SEARCH and rec.low_s == 0.0
+        rec.reset()
+        assert (rec.state, rec.low_s) == (APPROACH, 0.0)
 
 
 def circle(duration: float, **faults) -> dict:
