@@ -34,12 +34,14 @@ MODULES: dict[str, tuple[list[str], bool]] = {
     "control/recovery.py": ([f"tests/control/test_recovery.py::test_{t}" for t in (
         "state_codes_are_the_issues", "state_machine_on_synthetic_readings",
         "a_short_dip_or_a_dropout_does_not_start_a_search",
-        "penetrating_the_believed_surface_without_force_starts_a_search")], False),
+        "penetrating_the_believed_surface_without_force_starts_a_search",
+        "the_threshold_and_the_surface_are_strict",
+        "coming_back_above_the_believed_surface_restarts_the_timer")], False),
     "control/bounds.py": (["tests/control/test_bounds.py", "tests/control/test_kernel_twins.py"], True),
     "solvers/residual.py": (["tests/solvers/test_native_adapters.py::test_residuals_against_numpy",
                              "tests/solvers/test_native_adapters.py::test_residuals_of_a_non_finite_x_are_infinite",
                              "tests/control/test_kernel_twins.py"], True),
-    "solvers/check.py": (["tests/solvers/test_backend_input.py"], False),
+    "solvers/check.py": (["tests/solvers/test_backend_input.py", "tests/solvers/test_native_adapters.py"], True),
     "adaptation/rls.py": (["tests/adaptation/test_laws.py"], True),
     "adaptation/normalized.py": (["tests/adaptation/test_laws.py"], True),
     "adaptation/chapter.py": (["tests/adaptation/test_laws.py", "tests/adaptation/test_adaptation.py"], True),
@@ -73,8 +75,10 @@ def run_module(module: str, work: Path) -> tuple[int, int, int, int]:
     cache = work / ".mutmut-cache"
     if cache.exists():
         cache.unlink()
-    runner = (f"env PYTHONPATH=src{' NUMBA_DISABLE_JIT=1' if no_jit else ''} {sys.executable} -m pytest "
-              f"-x -q -p no:cacheprovider {' '.join(tests)}")
+    # mutmut 2 counts only exit code 1 as a kill: a mutant that breaks the import (pytest's
+    # exit code 2, a collection error) would "survive"; every failure is made exit code 1
+    runner = (f"sh -c 'env PYTHONPATH=src{' NUMBA_DISABLE_JIT=1' if no_jit else ''} {sys.executable} -m pytest "
+              f"-x -q -p no:cacheprovider {' '.join(tests)} || exit 1'")
     mutmut = str(Path(sys.executable).with_name("mutmut"))
     subprocess.run([mutmut, "run", "--paths-to-mutate", f"src/forceqp/{module}", "--tests-dir", "tests",
                     "--runner", runner, "--no-progress"], cwd=work)

@@ -74,6 +74,36 @@ def test_penetrating_the_believed_surface_without_force_starts_a_search():
         assert (rec.state, rec.low_s) == (APPROACH, 0.0)
 
 
+def test_the_threshold_and_the_surface_are_strict():
+    """A reading *above* F_c is a contact (F_c itself is not); the tool *below* the believed
+    plane (s > 0; s = 0 is not) runs the timer; infinite readings carry no information."""
+    rec = ContactRecovery(timeout_s=0.2, search_speed=0.05)
+    for _ in range(1000):
+        assert rec.update(5.0, 20.0, 0.0, DT) is False  # F = F_c on the believed plane
+    assert (rec.state, rec.low_s) == (APPROACH, 0.0)
+    for bad in (math.inf, -math.inf):
+        for _ in range(300):
+            rec.update(bad, 20.0, 0.004, DT)
+        assert (rec.state, rec.low_s) == (APPROACH, 0.0)
+    rec.update(20.0, 20.0, 0.004, DT)
+    for _ in range(300):
+        rec.update(math.inf, 20.0, 0.004, DT)
+        rec.update(-math.inf, 20.0, 0.004, DT)
+    assert (rec.state, rec.low_s) == (CONTACT, 0.0)
+
+
+def test_coming_back_above_the_believed_surface_restarts_the_timer():
+    """Approaching, the tool dips 150 ms under the believed plane without force, comes back
+    above it, dips again for 150 ms: no search (each dip is shorter than the timeout)."""
+    rec = ContactRecovery(timeout_s=0.2, search_speed=0.05)
+    for _ in range(3):
+        for _ in range(150):
+            rec.update(0.0, 20.0, 0.004, DT)
+        assert rec.state == APPROACH and rec.low_s == pytest.approx(0.15)
+        assert rec.update(0.0, 20.0, -0.001, DT) is False
+        assert (rec.state, rec.low_s) == (APPROACH, 0.0)
+
+
 def circle(duration: float, **faults) -> dict:
     text = resources.files("forceqp.scenario.shipped").joinpath("circle.toml").read_text("utf-8")
     d = copy.deepcopy(tomllib.loads(text))
