@@ -44,7 +44,7 @@ def test_user_loop_input_is_checked():
         ctl.step(np.full(7, np.nan), np.zeros(7), 0.0)
     # a NaN force reading is a recorded skip of the adaptation, not an error
     omega = ctl.step(sc.robot.theta0.astype(float), np.zeros(7), float("nan"))
-    assert np.isfinite(omega).all() and ctl.adapt_skipped == 1
+    assert np.isfinite(omega).all() and ctl.record.adapt_skipped == 1
 
 
 def test_given_pose_is_used():
