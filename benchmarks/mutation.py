@@ -81,7 +81,9 @@ def run_module(module: str, work: Path) -> tuple[int, int, int, int]:
               f"-x -q -p no:cacheprovider {' '.join(tests)} || exit 1'")
     mutmut = str(Path(sys.executable).with_name("mutmut"))
     subprocess.run([mutmut, "run", "--paths-to-mutate", f"src/forceqp/{module}", "--tests-dir", "tests",
-                    "--runner", runner, "--no-progress"], cwd=work)
+                    "--runner", runner, "--no-progress",
+                    # (@njit removed changes the speed, not a result: not a behaviour to test)
+                    "--disable-mutation-types", "decorator"], cwd=work)
     out = subprocess.run([mutmut, "results"], cwd=work, capture_output=True, text=True).stdout
     counts = {k: 0 for k in ("Killed", "Timeout", "Suspicious", "Survived", "Skipped")}
     for m in re.finditer(r"^(Killed|Timeout|Suspicious|Survived|Skipped)[^(\n]*\((\d+)\)", out, re.M):

@@ -17,7 +17,7 @@ from forceqp import solvers
 from forceqp.solvers import Status, box_violation, eq_residual
 from forceqp.solvers.check import residuals as check_residuals
 from forceqp.solvers.residual import box_gap, residuals
-from forceqp.testing import random_feasible_problem
+from forceqp.bench.problems import random_feasible_problem
 
 
 class _Boom:
