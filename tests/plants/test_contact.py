@@ -42,3 +42,34 @@ def test_fault_events_and_sensor():
     sensor = ForceSensor(dropout_start=0.5, dropout_duration=0.1, bias=1.5)
     assert np.isnan(sensor.measure(10.0, 0.55))
     assert sensor.measure(10.0, 0.7) == 11.5
+
+
+def test_boundaries_of_the_contact_and_the_events():
+    """s = 0 is not a contact (even moving in); events act from their time on, inclusive, a
+    time of 0 included and −1 never; the dropout window is [start, start + duration)."""
+    assert contact_force(0.0, 1.0, 5000.0, 20.0) == 0.0
+    assert contact_force(1e-3, 0.0, 5000.0, 20.0) == 5.0
+    s = surface(contact_loss_time=1.0, contact_loss_distance=0.05, stiffness_jump_time=2.0,
+                stiffness_jump_factor=3.0)
+    assert s.offset_at(1.0 - 1e-9) == 0.094 and s.offset_at(1.0) == 0.094 - 0.05
+    assert s.stiffness_at(2.0 - 1e-9) == 5000.0 and s.stiffness_at(2.0) == 15000.0
+    assert s.penetration(np.array([0.0, 0.0, 0.09]), 0.5) == 0.094 - 0.09
+    assert s.penetration(np.array([0.0, 0.0, 0.09]), 1.5) == (0.094 - 0.05) - 0.09
+    at0 = surface(contact_loss_time=0.0, contact_loss_distance=0.01, stiffness_jump_time=0.0)
+    assert at0.offset_at(0.0) == 0.094 - 0.01 and at0.stiffness_at(0.0) == 20000.0
+    never = surface()
+    assert never.offset_at(1e9) == 0.094 and never.stiffness_at(1e9) == 5000.0
+    sensor = ForceSensor(dropout_start=0.0, dropout_duration=0.1)
+    assert np.isnan(sensor.measure(10.0, 0.0)) and np.isnan(sensor.measure(10.0, 0.1 - 1e-9))
+    assert sensor.measure(10.0, 0.1) == 10.0 and ForceSensor().measure(10.0, 0.0) == 10.0
+
+
+def test_sensor_noise_is_seeded_gaussian_and_reset_restarts_it():
+    sensor = ForceSensor(noise_std=0.5, bias=0.25, seed=7)
+    first = np.array([sensor.measure(10.0, k * 1e-3) for k in range(4000)])
+    twin = 10.25 + 0.5 * np.random.default_rng(7).standard_normal(4000)  # the same draws
+    np.testing.assert_allclose(first, twin, rtol=0, atol=1e-12)
+    sensor.reset()
+    np.testing.assert_array_equal([sensor.measure(10.0, 0.0) for _ in range(4)], first[:4])
+    other = ForceSensor(noise_std=0.5, seed=8)
+    assert other.measure(10.0, 0.0) != first[0] - 0.25
