@@ -73,3 +73,30 @@ def test_sensor_noise_is_seeded_gaussian_and_reset_restarts_it():
     np.testing.assert_array_equal([sensor.measure(10.0, 0.0) for _ in range(4)], first[:4])
     other = ForceSensor(noise_std=0.5, seed=8)
     assert other.measure(10.0, 0.0) != first[0] - 0.25
+
+
+def test_penetration_and_rate_against_numpy_on_any_plane():
+    """(s, ṡ) = (n·p₀ − n·x, −n·ẋ) with every component of n, x, ẋ non-zero."""
+    from forceqp.plants.contact import penetration_and_rate
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        x, xdot, offset = rng.normal(size=3), rng.normal(size=3), float(rng.normal())
+        s, sdot = penetration_and_rate(offset, n, x, xdot)
+        assert abs(s - (offset - n @ x)) <= 1e-14 and abs(sdot + n @ xdot) <= 1e-14
+
+
+def test_defaults_mean_no_event_and_the_documented_magnitudes():
+    """Without event times nothing happens; a loss time alone moves the plane by 5 cm, a jump
+    time alone multiplies k_p by 4; t defaults to 0; the sensor's defaults read the true force
+    with seed 0's draws when noise is asked for."""
+    x = np.array([0.0, 0.0, 0.09])
+    s = surface(contact_loss_time=0.5, stiffness_jump_time=0.5)
+    assert s.offset_at(0.6) == 0.094 - 0.05 and s.stiffness_at(0.6) == 20000.0
+    assert s.penetration(x) == 0.094 - 0.09 and s.force(x, np.zeros(3))[0] == 5000.0 * (0.094 - 0.09)
+    assert ForceSensor(dropout_start=-1.0, dropout_duration=2.0).measure(10.0, 0.5) == 10.0
+    noisy = ForceSensor(noise_std=0.5)
+    np.testing.assert_allclose([noisy.measure(10.0, 0.0) for _ in range(3)],
+                               10.0 + 0.5 * np.random.default_rng(0).standard_normal(3), rtol=0, atol=1e-12)
