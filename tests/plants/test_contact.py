@@ -97,6 +97,9 @@ def test_defaults_mean_no_event_and_the_documented_magnitudes():
     assert s.offset_at(0.6) == 0.094 - 0.05 and s.stiffness_at(0.6) == 20000.0
     assert s.penetration(x) == 0.094 - 0.09 and s.force(x, np.zeros(3))[0] == 5000.0 * (0.094 - 0.09)
     assert ForceSensor(dropout_start=-1.0, dropout_duration=2.0).measure(10.0, 0.5) == 10.0
+    # a start alone is an empty window; a duration alone is no dropout
+    assert ForceSensor(dropout_start=0.5).measure(10.0, 0.7) == 10.0
+    assert ForceSensor(dropout_duration=0.5).measure(10.0, 1.2) == 10.0
     noisy = ForceSensor(noise_std=0.5)
     np.testing.assert_allclose([noisy.measure(10.0, 0.0) for _ in range(3)],
                                10.0 + 0.5 * np.random.default_rng(0).standard_normal(3), rtol=0, atol=1e-12)
