@@ -31,13 +31,14 @@ def test_state_machine_on_synthetic_readings():
     for _ in range(1000):
         assert rec.update(0.0, fd, -0.01, DT) is False
     assert rec.state == APPROACH and rec.search_rate == 0.0
-    rec.update(20.0, fd, 0.004, DT)
-    assert rec.state == CONTACT
+    # approach → contact is a first contact, not a return after a search: update says False
+    assert rec.update(20.0, fd, 0.004, DT) is False
+    assert rec.state == CONTACT and rec.search_rate == 0.0
     # below the threshold for 0.2 s: still contact; one step longer: search
     for _ in range(200):
-        rec.update(1.0, fd, 0.004, DT)
+        assert rec.update(1.0, fd, 0.004, DT) is False
     assert rec.state == CONTACT
-    rec.update(1.0, fd, 0.004, DT)
+    assert rec.update(1.0, fd, 0.004, DT) is False
     assert rec.state == SEARCH and rec.search_rate == 0.05
     # NaN readings change nothing
     for _ in range(500):
@@ -63,9 +64,44 @@ def test_penetrating_the_believed_surface_without_force_starts_a_search():
     """The surface is lower than believed: the tool settles under the believed plane with no
     force; after the timeout the controller searches."""
     rec = ContactRecovery(timeout_s=0.2, search_speed=0.05)
-    for _ in range(201):
-        rec.update(0.0, 20.0, 0.004, DT)
-    assert rec.state == SEARCH
+    for _ in range(2):  # a fresh machine and a reset one start with no time spent low
+        for _ in range(200):
+            assert rec.update(0.0, 20.0, 0.004, DT) is False
+        assert rec.state == APPROACH and rec.low_s == pytest.approx(0.2)
+        assert rec.update(0.0, 20.0, 0.004, DT) is False
+        assert rec.state == SEARCH and rec.low_s == 0.0
+        rec.reset()
+        assert (rec.state, rec.low_s) == (APPROACH, 0.0)
+
+
+def test_the_threshold_and_the_surface_are_strict():
+    """A reading *above* F_c is a contact (F_c itself is not); the tool *below* the believed
+    plane (s > 0; s = 0 is not) runs the timer; infinite readings carry no information."""
+    rec = ContactRecovery(timeout_s=0.2, search_speed=0.05)
+    for _ in range(1000):
+        assert rec.update(5.0, 20.0, 0.0, DT) is False  # F = F_c on the believed plane
+    assert (rec.state, rec.low_s) == (APPROACH, 0.0)
+    for bad in (math.inf, -math.inf):
+        for _ in range(300):
+            rec.update(bad, 20.0, 0.004, DT)
+        assert (rec.state, rec.low_s) == (APPROACH, 0.0)
+    rec.update(20.0, 20.0, 0.004, DT)
+    for _ in range(300):
+        rec.update(math.inf, 20.0, 0.004, DT)
+        rec.update(-math.inf, 20.0, 0.004, DT)
+    assert (rec.state, rec.low_s) == (CONTACT, 0.0)
+
+
+def test_coming_back_above_the_believed_surface_restarts_the_timer():
+    """Approaching, the tool dips 150 ms under the believed plane without force, comes back
+    above it, dips again for 150 ms: no search (each dip is shorter than the timeout)."""
+    rec = ContactRecovery(timeout_s=0.2, search_speed=0.05)
+    for _ in range(3):
+        for _ in range(150):
+            rec.update(0.0, 20.0, 0.004, DT)
+        assert rec.state == APPROACH and rec.low_s == pytest.approx(0.15)
+        assert rec.update(0.0, 20.0, -0.001, DT) is False
+        assert (rec.state, rec.low_s) == (APPROACH, 0.0)
 
 
 def circle(duration: float, **faults) -> dict:
@@ -139,6 +175,20 @@ def test_without_recovery_the_moved_surface_is_never_found():
     tr = sim.run()
     t, f = tr["t"].to_numpy(), tr["force_true_n"].to_numpy()
     assert np.all(f[t >= 1.0] == 0.0) and SEARCH not in set(tr["contact_state"])
+
+
+def test_contact_timeout_is_used_by_a_law_that_recovers():
+    """rls (recovery on) with ``contact_timeout = 0.5``: the search starts 0.5 s after the
+    loss at t = 1 s, not after the default 0.2 s."""
+    d = circle(1.6, contact_loss_time=1.0, contact_loss_distance=0.03)
+    d["controller"]["adaptation"] = "rls"
+    d["controller"]["contact_timeout"] = 0.5
+    sim = Simulation(scenario_from_dict(d, source="<test>"), "reference")
+    assert sim.controller.recovery.timeout_s == 0.5
+    tr = sim.run()
+    t, cs = tr["t"].to_numpy(), tr["contact_state"].to_numpy()
+    assert np.all(cs[(t >= 1.0) & (t < 1.5 - 2e-3)] == CONTACT)
+    assert t[cs == SEARCH][0] == pytest.approx(1.5, abs=2e-3)  # measured 1.500 s
 
 
 def test_recovery_defaults_by_law():
