@@ -14,7 +14,6 @@ editing one of these modules, delete the cached files (``*.nbi``, ``*.nbc`` unde
 """
 
 from .backend import ReferenceBackend
-from .certificate import kkt_certificate
-from .least_squares import least_squares_in_box
+from .answers import kkt_certificate, least_squares_in_box
 
 __all__ = ["ReferenceBackend", "kkt_certificate", "least_squares_in_box"]

@@ -23,7 +23,6 @@ the tolerance on A x = b.
 from __future__ import annotations
 
 import numpy as np
-import qpsolvers
 from numba import njit
 
 EPS64 = 64.0 * 2.220446049250313e-16
@@ -98,40 +97,3 @@ def certified(parts, dual_floor, primal_floor, cert_tol, b_norm, check_tol):
     if not parts[1] <= min(cert_tol * (1.0 + b_norm) + primal_floor, check_tol):
         return False
     return parts[2] <= min(cert_tol, check_tol)
-
-
-def kkt_certificate(problem: qpsolvers.Problem, x: np.ndarray, y: np.ndarray | None,
-                    z_box: np.ndarray | None) -> dict[str, float]:
-    """The residuals of :data:`PARTS` of (3.10) at (x, y, z_box), and their ``max``.
-
-    A diagonal P is taken through its diagonal (:func:`kkt_residuals`), any other P as a dense
-    matrix (:func:`.dense.kkt_residuals_dense`, stationarity ‖P x + q + Aᵀy + z_box‖∞); a
-    missing y (no equality rows), z_box, A or bound counts as zeros / no rows / ±∞.
-    """
-    from .dense import kkt_residuals_dense
-
-    P = problem.P.toarray() if hasattr(problem.P, "toarray") else np.asarray(problem.P, dtype=float)
-    P = np.ascontiguousarray(P, dtype=float)
-    d = np.ascontiguousarray(np.diagonal(P), dtype=float)
-    diagonal = not np.count_nonzero(P - np.diag(d))
-    x = np.ascontiguousarray(x, dtype=float)
-    n = x.shape[0]
-    q = np.zeros(n) if problem.q is None else np.ascontiguousarray(problem.q, dtype=float)
-    if problem.A is None:
-        A, b = np.zeros((0, n)), np.zeros(0)
-    else:
-        A = np.ascontiguousarray(problem.A, dtype=float).reshape(-1, n)
-        b = np.ascontiguousarray(problem.b, dtype=float).reshape(-1)
-    m = A.shape[0]
-    y = np.zeros(m) if y is None else np.ascontiguousarray(y, dtype=float)
-    z = np.zeros(n) if z_box is None else np.ascontiguousarray(z_box, dtype=float)
-    lb = np.full(n, -np.inf) if problem.lb is None else np.ascontiguousarray(problem.lb, dtype=float)
-    ub = np.full(n, np.inf) if problem.ub is None else np.ascontiguousarray(problem.ub, dtype=float)
-    parts = np.zeros(len(PARTS))
-    if diagonal:
-        worst, _, _ = kkt_residuals(d, q, A, b, lb, ub, x, y, z, parts)
-    else:
-        worst, _, _ = kkt_residuals_dense(P, q, A, b, lb, ub, x, y, z, parts)
-    out = {name: float(v) for name, v in zip(PARTS, parts)}
-    out["max"] = float(worst)
-    return out

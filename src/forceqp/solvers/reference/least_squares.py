@@ -16,21 +16,17 @@ cold and stage 2 solved by the dual Newton method on A x = A x₁ (:func:`stage2
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
-import qpsolvers
 from numba import njit
 
-from ..base import StepSolution, Status
-from ..check import check_step_problem, invalid_problem, residuals
+from ..check import residuals
 from .certificate import kkt_residuals
 from .dual_newton import clip, dual_newton, primal, prox_newton
 from .householder import hqr, minnorm_lsq, qmul
 from .workspace import (BV_ANORM, BV_P, BV_R, DIAG, I_FREE, I_IDX, I_PERM, KKT_PARTS, LAM, N_INT, PATTERN,
                         PIN_G, PIN_LB, PIN_UB, PRIMAL_U, S2_B, S2_B2, S2_C, S2_CC, S2_R,
-                        S2_RDIAG, S2_SQRT_D, S2_V, S2_VNORM, SOLVED, STAGE1_X, STAGE2_B, X, Z,
-                        make_workspace)
+                        S2_RDIAG, S2_SQRT_D, S2_V, S2_VNORM, SOLVED, STAGE1_X, STAGE2_B, X, Z)
 
 #: stage-2 certificate tolerance of the closed-form and pinned paths, and their cap on the
 #: rounding floor (moderate multipliers)
@@ -448,45 +444,3 @@ def compromise(P, q, A, b, lb, ub, maxit, vec, mat):
         b2[k] = acc
     kkt, _, _ = kkt_residuals(d, q, A, b2, lb, ub, x, lam, z, vec[KKT_PARTS])
     return code, max(it1, 0) + it2, r1, ok1, kkt
-
-
-def least_squares_in_box(problem: qpsolvers.Problem) -> StepSolution:
-    """The lexicographic least-squares compromise of (3.10) (module docstring), the loop's
-    fallback step; for a dense P the same two stages by :func:`.dense.compromise_dense`.
-
-    Status ``optimal`` means stage 1 converged and stage 2 was solved to its KKT
-    certificate (at b₂ = A x₁); y and z_box are the stage-2 multipliers. ``info`` holds
-    ``stage1_residual`` (‖A x₁ − b‖∞), ``residual`` (‖A x − b‖∞), ``kkt`` (the stage-2
-    certificate) and ``dual_scale`` (1 + ‖Aᵀy‖∞, the scale of its rounding). Bad input:
-    :func:`forceqp.solvers.check.invalid_problem`.
-    """
-    t0 = time.perf_counter_ns()
-    msg = check_step_problem(problem)
-    if msg is not None:
-        return invalid_problem(problem, msg)
-    P, q, A, b, lb, ub = problem.P, problem.q, problem.A, problem.b, problem.lb, problem.ub
-    m, n = A.shape
-    ws = make_workspace(m, n, max_iter=100, tol=0.0, cert_tol=0.0, feas_tol=0.0,
-                        check_tol=0.0, warm_start=False)
-    args = tuple(np.ascontiguousarray(v) for v in (P, q, A, b, lb, ub))
-    from .dense import (NOT_PD_MESSAGE, cholesky_ok, compromise_dense, is_diagonal,
-                        make_dense_workspace)
-
-    if is_diagonal(args[0]):
-        code, it, r1, ok1, kkt = compromise(*args, 100, ws.vec, ws.mat)
-    else:  # a dense P: the compromise of the dense path (its own PD check)
-        dw = make_dense_workspace(m, n)
-        if not (np.array_equal(args[0], args[0].T) and cholesky_ok(args[0], dw[1])):
-            return invalid_problem(problem, NOT_PD_MESSAGE)
-        code, it, r1, ok1, kkt = compromise_dense(*args, 100, ws.work, dw)
-    x = ws.vec[X, :n].copy()
-    y = ws.vec[LAM, :m].copy()
-    z = ws.vec[Z, :n].copy()
-    status = Status.OPTIMAL if (code == SOLVED and ok1) else Status.INACCURATE
-    res = float(residuals(A, b, lb, ub, x)[0])
-    scale = float(1.0 + np.max(np.abs(A.T @ y), initial=0.0))
-    return StepSolution(x=x, status=status, iterations=int(it), y=y, z_box=z,
-                        solve_ns=time.perf_counter_ns() - t0,
-                        info={"stage1_residual": float(r1), "residual": res, "kkt": float(kkt),
-                              "dual_scale": scale})
-
