@@ -333,3 +333,21 @@ def test_gradient_param_laws_are_the_exact_flow(law):
             np.testing.assert_allclose(pl.a, want, rtol=1e-9, atol=1e-12)
             checked += 1
     assert checked >= 3
+
+
+def test_rls_reset_rule_is_strict_and_the_forgetting_factor_is_exp():
+    """|e| equal to RESET_MIN_N, or to ½|F|, is not a reset (the rule is strict); λ = e^{−dt/T}
+    from the first step on, dt = 1 s included (exact binary values throughout)."""
+    from forceqp.adaptation.rls import RESET_FRACTION
+
+    fl = force_law("rls")
+    fl.update(np.zeros(2), RESET_MIN_N, DT)  # prediction 0: e = F = RESET_MIN_N
+    assert fl.resets == 0
+    fl = force_law("rls")
+    eta = np.array([2.0**-10, 0.0])  # prediction 4500/1024 exactly
+    y = float(fl.W @ eta) / RESET_FRACTION  # e = ½F exactly, above RESET_MIN_N
+    assert y - float(fl.W @ eta) == RESET_FRACTION * y > RESET_MIN_N
+    fl.update(eta, y, DT)
+    assert fl.resets == 0
+    fl = force_law("rls", g=gains(memory=2.0))
+    assert fl.forgetting(1.0) == math.exp(-0.5) and fl.forgetting(0.25) == math.exp(-0.125)
