@@ -1,11 +1,13 @@
 """The chapter's recurrent neural network (eqs. 3.8, 3.11a,b) as per-step backends.
 
 - :mod:`.network`: the vector field (*) of (3.11a,b), its projection π(λ) = P_Ω(−D⁻¹(q/2 + Aᵀλ)),
-  the box hull and λ clamp, the outputs (residuals, duals) of a state;
-- :mod:`.integrators`: one function per time integrator of (*) over a control period
-  (exponential midpoint, exponential Euler, Euler, RK4) and the ``rnn`` kernel entry;
+  the box hull and λ clamp, the outputs (residuals, duals) of a state; for a dense P the
+  projection network (**) with its equilibrium and Lyapunov argument;
+- :mod:`.integrators`: one function per time integrator of (*) and of (**) over a control
+  period (exponential midpoint, exponential Euler, Euler, RK4) and the ``rnn`` kernel entry;
 - :mod:`.converged`: the network run to its fixed point in (preconditioned) pseudo-time;
-- :mod:`.workspace`: the preallocated arrays, rows named;
+- :mod:`.workspace`: the one preallocated workspace array (state, settings, scratch, outputs),
+  its parts named;
 - :mod:`.backend`: :class:`RNNBackend` (``rnn``) and :class:`RNNConvergedBackend`
   (``rnn-converged``).
 
