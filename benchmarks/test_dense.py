@@ -174,10 +174,11 @@ def test_dense_vs_daqp_interleaved(benchmark, name, dense_seqs, bench_cfg):
     benchmark.extra_info.update(row)
     ROWS.append(row)
     if len(ROWS) == len(SEQUENCES):
-        print("\n| sequence | n | m | solves | ref med µs | DAQP med µs | med ratio | ref p99 µs | "
-              "DAQP p99 µs | p99 ratio | max err vs DAQP | ref KKT max |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print("\n| sequence | n | m | solves | feasible / infeasible | ref med µs | DAQP med µs | med ratio | "
+              "ref p99 µs | DAQP p99 µs | p99 ratio | max err vs DAQP | ref KKT max |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for w in ROWS:
-            print(f"| {w['sequence']} | {w['n']} | {w['m']} | {w['solves']} | {w['ref_med_us']:.2f} | "
+            print(f"| {w['sequence']} | {w['n']} | {w['m']} | {w['solves']} | "
+                  f"{w['feasible']} / {w['infeasible']} | {w['ref_med_us']:.2f} | "
                   f"{w['daqp_med_us']:.2f} | {w['med_ratio']:.2f} | {w['ref_p99_us']:.2f} | "
                   f"{w['daqp_p99_us']:.2f} | {w['p99_ratio']:.2f} | {w['max_err']:.1e} | {w['kkt_max']:.1e} |")

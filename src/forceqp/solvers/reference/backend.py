@@ -22,7 +22,7 @@ import qpsolvers
 
 from ..base import Backend, StepSolution, Status
 from ..check import VALUE_MESSAGES, invalid_problem, structure_defect
-from .dense import NOT_PD, NOT_PD_MESSAGE, make_dense_workspace, solve_any
+from .dense import DENSE_BASE, NOT_PD, NOT_PD_MESSAGE, solve_any, with_dense_slabs
 from .workspace import (DEFECT, FALLBACK, INFEASIBLE, INVALID, ITERATIONS, KKT, NOT_CONVERGED,
                         RECORD, SOLVED, STAGE1_RESIDUAL, Workspace, X, Y, Z, forget,
                         make_workspace)
@@ -62,7 +62,6 @@ class ReferenceBackend(Backend):
         super().__init__(profile, **settings)
         self._ws: Workspace | None = None
         self._shape: tuple[int, int] | None = None
-        self._dwork = np.zeros((0, 0, 0))
         #: per workspace: (work, its record row, the answer rows x, y, z cut to n, m, n)
         self._views: tuple[np.ndarray, ...] = ()
 
@@ -70,16 +69,16 @@ class ReferenceBackend(Backend):
         """Forget the warm start (λ, the stage-1 working set, the infeasible flag)."""
         if self._ws is not None:
             forget(self._ws)
-            self._dwork[:] = 0.0
+            self._ws.work[DENSE_BASE:] = 0.0
 
     def _workspace(self, m: int, n: int) -> None:
         s = self.settings
         ws = make_workspace(m, n, max_iter=int(s["max_iter"]), tol=float(s["tol"]),
                             cert_tol=float(s["cert_tol"]), feas_tol=float(s["feas_tol"]),
                             check_tol=float(self.check_tol), warm_start=bool(s["warm_start"]))
+        ws = with_dense_slabs(ws, m, n)
         vec = ws.vec
         self._ws = ws
-        self._dwork = make_dense_workspace(m, n)
         self._views = (ws.work, vec[RECORD], vec[X, :n], vec[Y, :m], vec[Z, :n])
         self._shape = (m, n)
 
@@ -96,8 +95,7 @@ class ReferenceBackend(Backend):
             setup = _clock() - t0
         work, record, x, y, z = self._views
         t1 = _clock()
-        code = solve_any(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, work,
-                         self._dwork)
+        code = solve_any(problem.P, problem.q, A, problem.b, problem.lb, problem.ub, work)
         ns = _clock() - t1
         rec = record.tolist()
         if code == INVALID:

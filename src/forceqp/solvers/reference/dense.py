@@ -42,7 +42,8 @@ is ``infeasible`` with the stage-2 compromise (:func:`stage2_dense`), a feasible
 method failed is ``inaccurate`` unless its compromise passes the certificate of the problem.
 
 Scratch is one float array ``dwork`` of :func:`make_dense_workspace` (row 0: named vectors;
-slabs 1.. : named matrices), kept by the backend between steps.
+slabs 1.. : named matrices); the backend keeps it as the last slabs of its one workspace array
+(:func:`with_dense_slabs`), between steps.
 """
 
 from __future__ import annotations
@@ -58,7 +59,8 @@ from .least_squares import STAGE2_TOL, bvls
 from .step import solve_step
 from .workspace import (CERT_TOL, CHECK_TOL, DEFECT, FALLBACK, FEAS_TOL, INFEASIBLE, INVALID,
                         ITERATIONS, KKT, LAM, MATRICES, MAX_ITER, N_INT, NOT_CONVERGED, PATTERN,
-                        RECORD, SOLVED, STAGE1_RESIDUAL, STAGE1_X, VECTORS, WARM_START, X, Y, Z)
+                        N_MAT, RECORD, SOLVED, STAGE1_RESIDUAL, STAGE1_X, VECTORS, WARM_START,
+                        Workspace, X, Y, Z)
 
 #: EQP results of :func:`eqp`: solved (S of any rank, the EQP consistent); inconsistent, S of
 #: rank r < m (its m − r null vectors in the NULLS slab, r in dw[0, SCAL, 0])
@@ -107,6 +109,9 @@ DXS = 22       # its refinement
 DLS = 23       # the refinement of λ
 SCAL = 24      # scalars: [0] the rank of S at the last EQP
 N_DVEC = 25
+
+#: the first slab of the dense workspace inside the backend's one array (:func:`with_dense_slabs`)
+DENSE_BASE = MATRICES + N_MAT
 
 # --- slabs of dwork ------------------------------------------------------------------------
 LCH = 1        # Cholesky factor of P_FF (lower)
@@ -795,13 +800,25 @@ def solve_dense_step(P, q, A, b, lb, ub, work, dw):
     return status
 
 
+def with_dense_slabs(ws: Workspace, m: int, n: int) -> Workspace:
+    """The workspace ``ws`` of :mod:`.workspace` grown by the dense slabs: ONE array whose
+    slabs from :data:`DENSE_BASE` on are the dense workspace (:func:`make_dense_workspace`),
+    so that :func:`solve_any` takes the diagonal kernel's seven arguments."""
+    side = max(n + m, N_DVEC, 2)
+    k, rows, width = ws.work.shape
+    work = np.zeros((DENSE_BASE + N_DSLAB, max(rows, side), max(width, side)))
+    work[:k, :rows, :width] = ws.work
+    return Workspace(work, work[VECTORS], work[MATRICES:])
+
+
 @njit(cache=True, error_model="numpy")
-def solve_any(P, q, A, b, lb, ub, work, dw):
+def solve_any(P, q, A, b, lb, ub, work):
     """The dispatch of the reference backend: the diagonal kernel
-    (:func:`.step.solve_step`, unchanged) when P is diagonal, else :func:`solve_dense_step`."""
+    (:func:`.step.solve_step`, unchanged) when P is diagonal, else :func:`solve_dense_step`
+    on the dense slabs of ``work`` (:func:`with_dense_slabs`)."""
     if is_diagonal(P):
         return solve_step(P, q, A, b, lb, ub, work)
-    return solve_dense_step(P, q, A, b, lb, ub, work, dw)
+    return solve_dense_step(P, q, A, b, lb, ub, work, work[DENSE_BASE:])
 
 
 @njit(cache=True, error_model="numpy")
