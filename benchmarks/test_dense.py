@@ -19,7 +19,8 @@ the other. Asserted: on every step DAQP solves, ``reference`` is optimal, agrees
 1e-8 (‖x − x_DAQP‖∞ / (1 + ‖x_DAQP‖∞)) and passes the plain-numpy KKT check
 (:func:`forceqp.fuzz.kkt_violation`) at 1e-10 (its certificate's max is reported); ``reference`` never says optimal where DAQP says infeasible. Reported (extra_info and
 the table printed at the end; with ``-s``): median and p99 of each backend's own solve time
-and their ratios.
+and their ratios, and the p99 ratio over the steps DAQP solves (on its infeasible steps
+``reference`` computes the least-squares compromise, DAQP stops at its verdict).
 """
 
 from __future__ import annotations
@@ -129,6 +130,7 @@ def test_dense_vs_daqp_interleaved(benchmark, name, dense_seqs, bench_cfg):
                            lb[0].copy(), ub[0].copy())
     t_ref: list[int] = []
     t_daqp: list[int] = []
+    feasible: list[bool] = []
     worst = {"err": 0.0, "kkt": 0.0}
     counts = {"feasible": 0, "infeasible": 0}
 
@@ -147,6 +149,7 @@ def test_dense_vs_daqp_interleaved(benchmark, name, dense_seqs, bench_cfg):
             if k:
                 t_ref.append(sol.solve_ns)
                 t_daqp.append(ns)
+                feasible.append(flag in (1, 2))
             if flag in (1, 2):
                 assert sol.status is Status.OPTIMAL, (name, k, sol.status, sol.info)
                 err = float(np.max(np.abs(sol.x - xd)) / (1.0 + np.max(np.abs(xd))))
@@ -165,20 +168,26 @@ def test_dense_vs_daqp_interleaved(benchmark, name, dense_seqs, bench_cfg):
 
     benchmark.pedantic(one_round, rounds=bench_cfg.replay_rounds, iterations=1, warmup_rounds=0)
     r, d = np.array(t_ref) / 1e3, np.array(t_daqp) / 1e3
+    f = np.array(feasible)
     row = dict(sequence=name, n=int(A.shape[2]), m=int(A.shape[1]), solves=len(r),
                ref_med_us=float(np.median(r)), daqp_med_us=float(np.median(d)),
                ref_p99_us=float(np.percentile(r, 99)), daqp_p99_us=float(np.percentile(d, 99)),
                max_err=worst["err"], kkt_max=worst["kkt"], **counts)
     row["med_ratio"] = row["ref_med_us"] / row["daqp_med_us"]
     row["p99_ratio"] = row["ref_p99_us"] / row["daqp_p99_us"]
+    # p99 over the steps DAQP solves: on infeasible steps reference computes the compromise,
+    # DAQP stops at its verdict (two different jobs)
+    row["p99_feasible_ratio"] = float(np.percentile(r[f], 99) / np.percentile(d[f], 99))
     benchmark.extra_info.update(row)
     ROWS.append(row)
     if len(ROWS) == len(SEQUENCES):
         print("\n| sequence | n | m | solves | feasible / infeasible | ref med µs | DAQP med µs | med ratio | "
-              "ref p99 µs | DAQP p99 µs | p99 ratio | max err vs DAQP | ref KKT max |")
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+              "ref p99 µs | DAQP p99 µs | p99 ratio | p99 ratio, feasible steps | max err vs DAQP | "
+              "ref KKT max |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for w in ROWS:
             print(f"| {w['sequence']} | {w['n']} | {w['m']} | {w['solves']} | "
                   f"{w['feasible']} / {w['infeasible']} | {w['ref_med_us']:.2f} | "
                   f"{w['daqp_med_us']:.2f} | {w['med_ratio']:.2f} | {w['ref_p99_us']:.2f} | "
-                  f"{w['daqp_p99_us']:.2f} | {w['p99_ratio']:.2f} | {w['max_err']:.1e} | {w['kkt_max']:.1e} |")
+                  f"{w['daqp_p99_us']:.2f} | {w['p99_ratio']:.2f} | {w['p99_feasible_ratio']:.2f} | "
+                  f"{w['max_err']:.1e} | {w['kkt_max']:.1e} |")
