@@ -314,3 +314,21 @@ def test_velocity_columns_read_the_measured_speed_on_the_physics_plant_only():
     assert kin["qdot_track_err_max"] == phy["qdot_track_err_max"] == 2e-3
     assert math.isnan(metrics.summarize(synthetic_trace(0.5).drop(columns=["qdot_track_err"]), info(T=0.5),
                                         solver="s", profile="default")["qdot_track_err_max"])
+
+
+def test_a_summary_written_before_the_later_columns_reads(tmp_path):
+    """A summary.csv without the columns added later (objective, period_us_median, the
+    objectives' and contact's numbers) reads: the objective as the chapter's, numbers NaN."""
+    from forceqp.bench.metrics import SUMMARY_COLUMNS, read_summary
+
+    later = {"objective", "period_us_median", "normal_err_rmse_deg", "accel_max_rad_s2",
+             "accel_violation_rad_s2", "kinetic_energy_js", "joint_drift_rad", "manipulability_min"}
+    cols = [c for c in SUMMARY_COLUMNS if c not in later]
+    row = {c: ("x" if c in ("scenario", "robot", "plant", "solver", "profile", "adaptation", "task")
+               else 1) for c in cols}
+    path = tmp_path / "summary.csv"
+    path.write_text(",".join(cols) + "\n" + ",".join(str(row[c]) for c in cols) + "\n")
+    df = read_summary(path)
+    assert list(df.columns) == list(SUMMARY_COLUMNS)
+    assert df["objective"].iloc[0] == "velocity"
+    assert np.isnan(df["period_us_median"].iloc[0]) and np.isnan(df["kinetic_energy_js"].iloc[0])

@@ -523,13 +523,20 @@ def summary_frame(rows: Sequence[Mapping[str, Any]]):
     return coerce_summary(df)
 
 
+#: What a column a summary file written before it existed lacks reads as (columns added
+#: later: the objective — every older run solved the chapter's — and the numbers, NaN).
+LATER_COLUMN_DEFAULTS: dict[str, Any] = {"objective": "velocity"}
+
+
 def coerce_summary(df):
-    """Cast a summary DataFrame's columns to :data:`SUMMARY_DTYPES` (strings as object); a float
-    column a file written before it existed lacks (``normal_err_rmse_deg``) is NaN, in its place."""
-    missing = [c for c in SUMMARY_COLUMNS if c not in df.columns and SUMMARY_DTYPES[c] == "float64"]
+    """Cast a summary DataFrame's columns to :data:`SUMMARY_DTYPES` (strings as object); a column
+    a file written before it existed lacks is filled in its place: a float with NaN, a string
+    from :data:`LATER_COLUMN_DEFAULTS` (any other missing column is an error)."""
+    missing = [c for c in SUMMARY_COLUMNS if c not in df.columns
+               and (SUMMARY_DTYPES[c] == "float64" or c in LATER_COLUMN_DEFAULTS)]
     if missing:
         for c in missing:
-            df[c] = math.nan
+            df[c] = LATER_COLUMN_DEFAULTS.get(c, math.nan)
         df = df[[*SUMMARY_COLUMNS, *(c for c in df.columns if c not in SUMMARY_COLUMNS)]]
     for c, d in SUMMARY_DTYPES.items():
         if d == "str":
