@@ -262,7 +262,7 @@ def test_weighted_with_unit_weights_is_velocity_bit_for_bit():
         base.controller, objective="weighted", joint_weights=np.ones(7)))
     a = forceqp.simulate(base, solver="reference")
     b = forceqp.simulate(ones, solver="reference")
-    cols = [c for c in a.columns if c not in ("solve_us", "step_us")]
+    cols = [c for c in a.columns if c not in ("solve_us", "step_us", "period_us")]
     assert a[cols].equals(b[cols])
 
 

@@ -22,7 +22,7 @@ def test_run_folder_against_itself_and_a_fresh_run_then_perturbed(tmp_path, caps
 
     assert main(["diff", str(a), str(a), "--fail-above", "rel=0,abs=0,timing=1", "--fail-on-missing"]) == 0
     out = capsys.readouterr().out
-    assert "1 cells matched" in out and "0 of " in out and "values differ, 0 of 6 timing values" in out
+    assert "1 cells matched" in out and "0 of " in out and "values differ, 0 of 7 timing values" in out
 
     # a fresh run: every non-timing value is the same (timing is the machine's, not gated here)
     assert main(["diff", str(a), str(b), "--fail-above", "rel=0,abs=0", "--fail-on-missing"]) == 0

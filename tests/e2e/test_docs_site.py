@@ -13,6 +13,7 @@ import pytest
 
 from forceqp import adaptation, solvers
 from forceqp.control.config import ControllerConfig
+from forceqp.control.objectives import OBJECTIVES
 from forceqp.robots.registry import ROBOTS
 from forceqp.scenario.schema import FaultSpec, PlantSpec
 
@@ -63,7 +64,7 @@ def test_registry_pages_cover_every_entry(tmp_path):
     assert {p.stem for p in (tmp_path / "plants").glob("*.md")} == {"kinematic", "mujoco"}
     osqp = (tmp_path / "backends" / "osqp.md").read_text(encoding="utf-8")
     assert "| `eps_abs` | `0.001` | `0.001` | `1e-09` |" in osqp
-    assert "OBJECTIVES_HOOK" in (tmp_path / "objectives.md").read_text(encoding="utf-8")
+    assert {p.stem for p in (tmp_path / "objectives").glob("*.md")} == set(OBJECTIVES)
     api = "".join(p.read_text(encoding="utf-8") for p in (tmp_path / "api").glob("*.md"))
     assert ".. automodule:: forceqp.bench.diff\n" in api and ".. automodule:: forceqp.solvers.reference.step\n" in api
 
