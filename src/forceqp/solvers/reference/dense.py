@@ -723,7 +723,7 @@ def _certify(P, q, A, b, lb, ub, x, y, z, r, dw, bn):
 @njit(cache=True, error_model="numpy")
 def solve_dense_step(P, q, A, b, lb, ub, work, dw):
     """One step of the dense path (module docstring) on the workspaces ``work``
-    (:mod:`.workspace`, its record row, answer rows and stage-1 scratch) and ``dw``. Returns
+    (:mod:`forceqp.solvers.reference.workspace`, its record row, answer rows and stage-1 scratch) and ``dw``. Returns
     SOLVED, INFEASIBLE, NOT_CONVERGED or INVALID (record DEFECT: the code of
     :func:`forceqp.solvers.check.value_defect`, or :data:`NOT_PD`)."""
     vec = work[VECTORS]
@@ -801,7 +801,7 @@ def solve_dense_step(P, q, A, b, lb, ub, work, dw):
 
 
 def with_dense_slabs(ws: Workspace, m: int, n: int) -> Workspace:
-    """The workspace ``ws`` of :mod:`.workspace` grown by the dense slabs: ONE array whose
+    """The workspace ``ws`` of :mod:`forceqp.solvers.reference.workspace` grown by the dense slabs: ONE array whose
     slabs from :data:`DENSE_BASE` on are the dense workspace (:func:`make_dense_workspace`),
     so that :func:`solve_any` takes the diagonal kernel's seven arguments."""
     side = max(n + m, N_DVEC, 2)
